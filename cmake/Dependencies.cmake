@@ -1,0 +1,41 @@
+# Every third-party dependency is found here, once. All come from Debian 12 packages
+# (tools/debian-packages.txt).
+find_package(Eigen3 3.4 REQUIRED CONFIG)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d video)
+find_package(Threads REQUIRED)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(embree 3 REQUIRED CONFIG)
+find_package(nlohmann_json 3 REQUIRED CONFIG)
+find_package(CLI11 REQUIRED CONFIG)
+find_package(TinyGLTF REQUIRED CONFIG)
+find_package(Ceres REQUIRED CONFIG)
+# CGAL's module path shadows OpenMesh's config: find OpenMesh in CONFIG mode, and CGAL last.
+find_package(OpenMesh CONFIG REQUIRED)
+find_package(CGAL REQUIRED CONFIG)
+
+if(MOCAP_BUILD_TESTS)
+  find_package(GTest REQUIRED CONFIG)
+endif()
+if(MOCAP_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED CONFIG)
+endif()
+
+# Interface targets with uniform names, so that the rest of the build does not care how each
+# package spells its own.
+if(NOT TARGET mocap::opencv)
+  add_library(mocap_opencv INTERFACE)
+  target_link_libraries(mocap_opencv INTERFACE ${OpenCV_LIBS})
+  target_include_directories(mocap_opencv SYSTEM INTERFACE ${OpenCV_INCLUDE_DIRS})
+  add_library(mocap::opencv ALIAS mocap_opencv)
+endif()
+if(NOT TARGET mocap::embree)
+  add_library(mocap_embree INTERFACE)
+  target_link_libraries(mocap_embree INTERFACE embree)
+  add_library(mocap::embree ALIAS mocap_embree)
+endif()
+if(NOT TARGET mocap::openmesh)
+  add_library(mocap_openmesh INTERFACE)
+  target_link_libraries(mocap_openmesh INTERFACE OpenMeshCore)
+  target_compile_definitions(mocap_openmesh INTERFACE _USE_MATH_DEFINES)
+  add_library(mocap::openmesh ALIAS mocap_openmesh)
+endif()

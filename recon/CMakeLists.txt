@@ -1,0 +1,1 @@
+# Reconstruction: cameras, captures, silhouettes, hulls, fitting, tracking, synthetic captures.

@@ -1,0 +1,28 @@
+// Locating test inputs: the third-party data folder and scratch directories.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+namespace mocap::testing {
+
+// The shared third-party data folder: $MOCAP_SHARED_DATA, else <source>/../shared/data.
+// Empty if neither exists.
+std::filesystem::path SharedDataDir();
+
+// The path of `relative` inside the shared data folder, or empty if it is not there.
+std::filesystem::path SharedDataFile(const std::string& relative);
+
+// A fresh, empty directory for one test, removed by nothing (left for inspection under the
+// build tree's tests/ folder).
+std::filesystem::path ScratchDir(const std::string& name);
+
+}  // namespace mocap::testing
+
+// Skips the current test with a message naming the missing shared file.
+#define MOCAP_REQUIRE_SHARED_FILE(var, relative)                                           \
+  const std::filesystem::path var = ::mocap::testing::SharedDataFile(relative);           \
+  if (var.empty()) {                                                                      \
+    GTEST_SKIP() << "third-party data not found: " << (relative)                          \
+                 << " (looked in $MOCAP_SHARED_DATA and <source>/../shared/data)";         \
+  }

@@ -1,0 +1,1 @@
+# The `mocap` command-line program (build/bin/mocap) and the benchmarks.
