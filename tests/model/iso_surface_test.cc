@@ -1,0 +1,171 @@
+#include "model/iso_surface.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <functional>
+
+#include "model/mesh_cgal.h"
+
+namespace mocap {
+namespace {
+
+// Samples f on a cube [-half, half]^3 with the given spacing.
+ScalarGrid SampleCube(const std::function<double(const Vec3&)>& f, double half, double spacing) {
+  const int n = static_cast<int>(std::ceil(2 * half / spacing)) + 1;
+  ScalarGrid g = ScalarGrid::Filled(Vec3::Constant(-half), spacing, {n, n, n}, 0.0);
+  for (int k = 0; k < n; ++k) {
+    for (int j = 0; j < n; ++j) {
+      for (int i = 0; i < n; ++i) g.at(i, j, k) = f(g.Position(i, j, k));
+    }
+  }
+  return g;
+}
+
+double SphereField(const Vec3& p, double r) { return p.norm() - r; }
+
+double TorusField(const Vec3& p, double major, double minor) {
+  const double q = std::hypot(p.x(), p.y()) - major;
+  return std::hypot(q, p.z()) - minor;
+}
+
+TEST(ScalarGrid, LayoutIsXFastest) {
+  ScalarGrid g = ScalarGrid::Filled(Vec3(1, 2, 3), 0.5, {4, 3, 2}, 0.0);
+  ASSERT_TRUE(g.Validate().ok());
+  EXPECT_EQ(g.Index(1, 0, 0), 1u);
+  EXPECT_EQ(g.Index(0, 1, 0), 4u);
+  EXPECT_EQ(g.Index(0, 0, 1), 12u);
+  EXPECT_TRUE(g.Position(2, 1, 1).isApprox(Vec3(2, 2.5, 3.5)));
+  g.values.pop_back();
+  EXPECT_FALSE(g.Validate().ok());
+  g = ScalarGrid::Filled(Vec3::Zero(), -1.0, {2, 2, 2}, 0.0);
+  EXPECT_FALSE(g.Validate().ok());
+}
+
+TEST(ExtractIsoSurface, SphereIsClosedManifoldGenusZeroOutwardAndAccurate) {
+  const double r = 0.5, h = 0.01;
+  const ScalarGrid g = SampleCube([&](const Vec3& p) { return SphereField(p, r); }, 0.6, h);
+  const TriMesh m = ExtractIsoSurface(g);
+  ASSERT_GT(m.num_faces(), 1000);
+  EXPECT_TRUE(IsClosed(m));
+  EXPECT_TRUE(IsTwoManifold(m));
+  EXPECT_EQ(EulerCharacteristic(m), 2);
+  EXPECT_EQ(CountConnectedComponents(m), 1);
+  EXPECT_TRUE(IsOutwardOriented(m));
+  // Piecewise-linear interpolation of a surface of curvature 1/r on cells of size h is off by
+  // O(h^2 / r), about 2e-4 relative here: 1% leaves a wide margin yet fails for any systematic
+  // bias of a fraction of a cell (1% of volume = 0.33% of radius = 0.17 cells).
+  const double analytic = 4.0 / 3.0 * kPi * r * r * r;
+  EXPECT_NEAR(SignedVolume(m), analytic, 0.01 * analytic);
+  // Every vertex lies on a grid edge where the field changes sign: within the interpolation
+  // error (h^2 / (8 r) = 2.5e-5, doubled for the diagonal edges) of the sphere.
+  for (int v = 0; v < m.num_vertices(); ++v) {
+    ASSERT_NEAR(Vec3(m.V.row(v)).norm(), r, 1e-4) << "vertex " << v;
+  }
+  // Every triangle faces away from the centre, not just the total.
+  for (int f = 0; f < m.num_faces(); ++f) {
+    const Vec3 a = m.V.row(m.F(f, 0)), b = m.V.row(m.F(f, 1)), c = m.V.row(m.F(f, 2));
+    ASSERT_GT((b - a).cross(c - a).dot(a + b + c), 0.0) << "face " << f;
+  }
+}
+
+TEST(ExtractIsoSurface, TorusHasEulerCharacteristicZeroAndItsVolume) {
+  const double major = 0.4, minor = 0.15, h = 0.008;
+  const ScalarGrid g =
+      SampleCube([&](const Vec3& p) { return TorusField(p, major, minor); }, 0.6, h);
+  const TriMesh m = ExtractIsoSurface(g);
+  EXPECT_TRUE(IsClosed(m));
+  EXPECT_TRUE(IsTwoManifold(m));
+  EXPECT_EQ(EulerCharacteristic(m), 0);
+  EXPECT_EQ(CountConnectedComponents(m), 1);
+  EXPECT_TRUE(IsOutwardOriented(m));
+  // Same argument as for the sphere, with the tube's curvature 1/minor: ~5e-4 relative.
+  const double analytic = 2 * kPi * kPi * major * minor * minor;
+  EXPECT_NEAR(SignedVolume(m), analytic, 0.01 * analytic);
+}
+
+TEST(ExtractIsoSurface, ValuesExactlyAtTheIsoValueStayManifold) {
+  // An integer-valued field (an octahedron |x|+|y|+|z| <= 5 in cells) puts many samples exactly
+  // on the iso value, the case that breaks marching schemes which do not classify them.
+  const int n = 15;
+  ScalarGrid g = ScalarGrid::Filled(Vec3::Zero(), 1.0, {n, n, n}, 0.0);
+  for (int k = 0; k < n; ++k) {
+    for (int j = 0; j < n; ++j) {
+      for (int i = 0; i < n; ++i)
+        g.at(i, j, k) = std::abs(i - 7) + std::abs(j - 7) + std::abs(k - 7) - 5;
+    }
+  }
+  const TriMesh m = ExtractIsoSurface(g);
+  EXPECT_TRUE(IsClosed(m));
+  EXPECT_TRUE(IsTwoManifold(m));
+  EXPECT_EQ(EulerCharacteristic(m), 2);
+  EXPECT_TRUE(IsOutwardOriented(m));
+  EXPECT_FALSE(DoesSelfIntersect(m));
+}
+
+TEST(ExtractIsoSurface, InsideReachingTheGridBoundaryIsClosedOff) {
+  // Inside everywhere: the boundary samples count as outside, giving a closed box.
+  const ScalarGrid g = ScalarGrid::Filled(Vec3::Zero(), 0.1, {6, 5, 4}, -1.0);
+  const TriMesh m = ExtractIsoSurface(g);
+  EXPECT_TRUE(IsClosed(m));
+  EXPECT_TRUE(IsTwoManifold(m));
+  EXPECT_EQ(EulerCharacteristic(m), 2);
+  EXPECT_TRUE(IsOutwardOriented(m));
+}
+
+TEST(ExtractIsoSurface, NothingInsideGivesAnEmptyMeshAndSeparateBlobsSeparateComponents) {
+  const ScalarGrid empty = ScalarGrid::Filled(Vec3::Zero(), 0.1, {5, 5, 5}, 1.0);
+  EXPECT_EQ(ExtractIsoSurface(empty).num_faces(), 0);
+  const ScalarGrid two = SampleCube(
+      [](const Vec3& p) {
+        return std::min(SphereField(p - Vec3(0.25, 0, 0), 0.2),
+                        SphereField(p + Vec3(0.25, 0, 0), 0.2));
+      },
+      0.5, 0.02);
+  const TriMesh m = ExtractIsoSurface(two);
+  EXPECT_EQ(CountConnectedComponents(m), 2);
+  EXPECT_EQ(EulerCharacteristic(m), 4);
+  EXPECT_TRUE(IsOutwardOriented(m));
+}
+
+TEST(ExtractIsoSurface, IsoValueSelectsTheLevelSet) {
+  const ScalarGrid g = SampleCube([](const Vec3& p) { return p.norm(); }, 0.6, 0.02);
+  const TriMesh m = ExtractIsoSurface(g, 0.3);
+  ASSERT_GT(m.num_vertices(), 0);
+  for (int v = 0; v < m.num_vertices(); ++v) ASSERT_NEAR(Vec3(m.V.row(v)).norm(), 0.3, 2e-3);
+}
+
+TEST(ExtractIsoSurface, CrossingCallbackPlacesVertices) {
+  // A coarse grid where linear interpolation is visibly off, and a callback that solves for the
+  // exact intersection of each edge with the sphere: every vertex must then be on the sphere to
+  // rounding error, while the linear placement is off by up to ~h^2 / (8 r) = 3e-3.
+  // The radius keeps every sample at least 1e-3 from the sphere, so that no exact crossing falls
+  // into the clamped ends of an edge.
+  const double r = 0.473, h = 0.1;
+  const ScalarGrid g = SampleCube([&](const Vec3& p) { return p.squaredNorm() - r * r; }, 0.7, h);
+  int calls = 0;
+  const EdgeCrossingFn exact = [&](const Vec3& a, const Vec3& b, double, double) {
+    ++calls;
+    const Vec3 d = b - a;  // |a + t d|^2 = r^2
+    const double qa = d.squaredNorm(), qb = 2 * a.dot(d), qc = a.squaredNorm() - r * r;
+    const double disc = std::sqrt(qb * qb - 4 * qa * qc);
+    const double t0 = (-qb - disc) / (2 * qa), t1 = (-qb + disc) / (2 * qa);
+    return (t0 >= 0 && t0 <= 1) ? t0 : t1;
+  };
+  const TriMesh exact_mesh = ExtractIsoSurface(g, 0.0, exact);
+  const TriMesh linear_mesh = ExtractIsoSurface(g, 0.0);
+  ASSERT_EQ(exact_mesh.num_vertices(), linear_mesh.num_vertices());
+  EXPECT_EQ(calls, exact_mesh.num_vertices());  // once per crossed edge
+  double worst_exact = 0, worst_linear = 0;
+  for (int v = 0; v < exact_mesh.num_vertices(); ++v) {
+    worst_exact = std::max(worst_exact, std::abs(Vec3(exact_mesh.V.row(v)).norm() - r));
+    worst_linear = std::max(worst_linear, std::abs(Vec3(linear_mesh.V.row(v)).norm() - r));
+  }
+  EXPECT_LT(worst_exact, 1e-12);
+  EXPECT_GT(worst_linear, 1e-3);
+  EXPECT_TRUE(IsClosed(exact_mesh));
+  EXPECT_TRUE(IsTwoManifold(exact_mesh));
+}
+
+}  // namespace
+}  // namespace mocap
