@@ -8,6 +8,20 @@ mocap_add_library(mocap_model
     skinning.cc
     canonical_skeleton.cc
     body_model.cc
+    mesh_io.cc
+    gltf_io.cc
+    makehuman.cc
+    joint_map.cc
+    iso_surface.cc
+    mesh_cgal.cc
+    body_template.cc
+    bvh.cc
+    retarget.cc
   PUBLIC_DEPS
     Eigen3::Eigen
+  PRIVATE_DEPS
+    TinyGLTF::TinyGLTF
+    mocap::openmesh
+    nlohmann_json::nlohmann_json
+    CGAL::CGAL
 )

@@ -50,19 +50,17 @@ Status ShapeParams::Validate() const {
 }
 
 std::vector<std::string> ShapeParams::Names() {
-  return {"stature",         "torso_length",   "neck_length",    "head_size",
-          "shoulder_width",  "hip_width",      "upper_arm_length", "forearm_length",
-          "hand_length",     "thigh_length",   "shank_length",   "foot_length",
-          "chest_girth",     "waist_girth",    "hip_girth",      "neck_girth",
-          "upper_arm_girth", "forearm_girth",  "thigh_girth",    "calf_girth"};
+  return {"stature",      "torso_length",     "neck_length",    "head_size",   "shoulder_width",
+          "hip_width",    "upper_arm_length", "forearm_length", "hand_length", "thigh_length",
+          "shank_length", "foot_length",      "chest_girth",    "waist_girth", "hip_girth",
+          "neck_girth",   "upper_arm_girth",  "forearm_girth",  "thigh_girth", "calf_girth"};
 }
 
 std::vector<double> ShapeParams::ToVector() const {
-  return {stature,         torso_length,   neck_length,      head_size,
-          shoulder_width,  hip_width,      upper_arm_length, forearm_length,
-          hand_length,     thigh_length,   shank_length,     foot_length,
-          chest_girth,     waist_girth,    hip_girth,        neck_girth,
-          upper_arm_girth, forearm_girth,  thigh_girth,      calf_girth};
+  return {stature,      torso_length,     neck_length,    head_size,   shoulder_width,
+          hip_width,    upper_arm_length, forearm_length, hand_length, thigh_length,
+          shank_length, foot_length,      chest_girth,    waist_girth, hip_girth,
+          neck_girth,   upper_arm_girth,  forearm_girth,  thigh_girth, calf_girth};
 }
 
 Result<ShapeParams> ShapeParams::FromVector(const std::vector<double>& v) {
@@ -71,13 +69,11 @@ Result<ShapeParams> ShapeParams::FromVector(const std::vector<double>& v) {
                            std::to_string(v.size()));
   }
   ShapeParams s;
-  double* fields[] = {&s.stature,         &s.torso_length,   &s.neck_length,
-                      &s.head_size,       &s.shoulder_width, &s.hip_width,
-                      &s.upper_arm_length, &s.forearm_length, &s.hand_length,
-                      &s.thigh_length,    &s.shank_length,   &s.foot_length,
-                      &s.chest_girth,     &s.waist_girth,    &s.hip_girth,
-                      &s.neck_girth,      &s.upper_arm_girth, &s.forearm_girth,
-                      &s.thigh_girth,     &s.calf_girth};
+  double* fields[] = {&s.stature,         &s.torso_length,  &s.neck_length,      &s.head_size,
+                      &s.shoulder_width,  &s.hip_width,     &s.upper_arm_length, &s.forearm_length,
+                      &s.hand_length,     &s.thigh_length,  &s.shank_length,     &s.foot_length,
+                      &s.chest_girth,     &s.waist_girth,   &s.hip_girth,        &s.neck_girth,
+                      &s.upper_arm_girth, &s.forearm_girth, &s.thigh_girth,      &s.calf_girth};
   for (size_t i = 0; i < v.size(); ++i) *fields[i] = v[i];
   MOCAP_RETURN_IF_ERROR(s.Validate());
   return s;
@@ -87,7 +83,8 @@ const std::vector<std::string>& CanonicalJointNames() {
   static const std::vector<std::string> names = [] {
     std::vector<std::string> n = {"pelvis", "spine", "chest", "neck", "head"};
     for (const char* side : {"left_", "right_"}) {
-      for (const char* j : {"clavicle", "shoulder", "elbow", "wrist"}) n.push_back(std::string(side) + j);
+      for (const char* j : {"clavicle", "shoulder", "elbow", "wrist"})
+        n.push_back(std::string(side) + j);
     }
     for (const char* side : {"left_", "right_"}) {
       for (const char* j : {"hip", "knee", "ankle", "toe"}) n.push_back(std::string(side) + j);
@@ -121,15 +118,15 @@ Skeleton MakeCanonicalSkeleton(const ShapeParams& s) {
   }
   // Spine: +X flexes forward (the top moves towards -Y).
   const std::vector<Vec3> spine_axes = {Vec3::UnitX(), Vec3::UnitY(), Vec3::UnitZ()};
-  const int spine_j = sk.AddJoint(MakeJoint(
-      "spine", pelvis_j, Vec3(0, 0, (P::kSpineHeight - P::kPelvisHeight) * torso), JointType::kBall,
-      spine_axes, ball3, {-30, -30, -35}, {50, 30, 35}));
-  const int chest_j = sk.AddJoint(MakeJoint(
-      "chest", spine_j, Vec3(0, 0, (P::kChestHeight - P::kSpineHeight) * torso), JointType::kBall,
-      spine_axes, ball3, {-25, -25, -30}, {40, 25, 30}));
-  const int neck_j = sk.AddJoint(MakeJoint(
-      "neck", chest_j, Vec3(0, 0, (P::kNeckHeight - P::kChestHeight) * torso), JointType::kBall,
-      spine_axes, ball3, {-50, -40, -70}, {60, 40, 70}));
+  const int spine_j = sk.AddJoint(
+      MakeJoint("spine", pelvis_j, Vec3(0, 0, (P::kSpineHeight - P::kPelvisHeight) * torso),
+                JointType::kBall, spine_axes, ball3, {-30, -30, -35}, {50, 30, 35}));
+  const int chest_j = sk.AddJoint(
+      MakeJoint("chest", spine_j, Vec3(0, 0, (P::kChestHeight - P::kSpineHeight) * torso),
+                JointType::kBall, spine_axes, ball3, {-25, -25, -30}, {40, 25, 30}));
+  const int neck_j =
+      sk.AddJoint(MakeJoint("neck", chest_j, Vec3(0, 0, (P::kNeckHeight - P::kChestHeight) * torso),
+                            JointType::kBall, spine_axes, ball3, {-50, -40, -70}, {60, 40, 70}));
   const int head_j = sk.AddJoint(MakeJoint(
       "head", neck_j, Vec3(0, 0, (P::kHeadCentreHeight - P::kNeckHeight) * H * s.neck_length),
       JointType::kBall, spine_axes, ball3, {-30, -20, -20}, {30, 20, 20}));
@@ -145,10 +142,10 @@ Skeleton MakeCanonicalSkeleton(const ShapeParams& s) {
     const Vec3 shoulder_pos(sx * P::kShoulderLateral * H * s.shoulder_width, 0,
                             chest_pos.z() + (P::kShoulderHeight - P::kChestHeight) * torso);
     // Elevation raises the lateral end (towards +Z), protraction moves it forwards (-Y).
-    const int clav = sk.AddJoint(MakeJoint(
-        p + "clavicle", chest_j, clav_pos - chest_pos, JointType::kUniversal,
-        {Mirror(-Vec3::UnitY(), right), Mirror(-Vec3::UnitZ(), right)},
-        {"elevation", "protraction"}, {-10, -15}, {35, 25}));
+    const int clav =
+        sk.AddJoint(MakeJoint(p + "clavicle", chest_j, clav_pos - chest_pos, JointType::kUniversal,
+                              {Mirror(-Vec3::UnitY(), right), Mirror(-Vec3::UnitZ(), right)},
+                              {"elevation", "protraction"}, {-10, -15}, {35, 25}));
     const Vec3 arm(sx * std::cos(kRestArmAngle), 0, -std::sin(kRestArmAngle));
     // Left-side axes, mirrored for the right: abduction raises the arm in the frontal plane,
     // flexion swings it forwards, twist turns it about its own length.
@@ -158,13 +155,13 @@ Skeleton MakeCanonicalSkeleton(const ShapeParams& s) {
         p + "shoulder", clav, shoulder_pos - clav_pos, JointType::kBall,
         {Mirror(-Vec3::UnitY(), right), Mirror(-Vec3::UnitX(), right), Mirror(left_arm, right)},
         {"abduction", "flexion", "twist"}, {-55, -70, -90}, {135, 160, 90}));
-    const int elbow = sk.AddJoint(MakeJoint(
-        p + "elbow", shoulder, arm * P::kUpperArm * H * s.upper_arm_length, JointType::kHinge,
-        {Mirror(left_bend, right)}, {"flexion"}, {-5}, {150}));
-    const int wrist = sk.AddJoint(MakeJoint(
-        p + "wrist", elbow, arm * P::kForearm * H * s.forearm_length, JointType::kUniversal,
-        {Mirror(Vec3::UnitY(), right), Mirror(left_bend, right)}, {"flexion", "deviation"},
-        {-70, -25}, {70, 35}));
+    const int elbow = sk.AddJoint(
+        MakeJoint(p + "elbow", shoulder, arm * P::kUpperArm * H * s.upper_arm_length,
+                  JointType::kHinge, {Mirror(left_bend, right)}, {"flexion"}, {-5}, {150}));
+    const int wrist = sk.AddJoint(
+        MakeJoint(p + "wrist", elbow, arm * P::kForearm * H * s.forearm_length,
+                  JointType::kUniversal, {Mirror(Vec3::UnitY(), right), Mirror(left_bend, right)},
+                  {"flexion", "deviation"}, {-70, -25}, {70, 35}));
     sk.AddSite({p + "hand_tip", wrist, arm * P::kHand * H * s.hand_length});
   }
   for (int side = 0; side < 2; ++side) {
@@ -176,23 +173,24 @@ Skeleton MakeCanonicalSkeleton(const ShapeParams& s) {
     // The knee's axis is perpendicular to the (slightly abducted) leg, in the frontal plane.
     const Vec3 knee_axis(std::cos(kRestLegAngle), 0, std::sin(kRestLegAngle));
     // Flexion swings the leg forwards, abduction outwards, twist about the vertical.
-    const int hip = sk.AddJoint(MakeJoint(
-        p + "hip", pelvis_j, hip_pos - pelvis, JointType::kBall,
-        {Mirror(-Vec3::UnitX(), right), Mirror(-Vec3::UnitY(), right), Mirror(Vec3::UnitZ(), right)},
-        {"flexion", "abduction", "twist"}, {-30, -30, -45}, {125, 50, 45}));
+    const int hip =
+        sk.AddJoint(MakeJoint(p + "hip", pelvis_j, hip_pos - pelvis, JointType::kBall,
+                              {Mirror(-Vec3::UnitX(), right), Mirror(-Vec3::UnitY(), right),
+                               Mirror(Vec3::UnitZ(), right)},
+                              {"flexion", "abduction", "twist"}, {-30, -30, -45}, {125, 50, 45}));
     const int knee = sk.AddJoint(MakeJoint(p + "knee", hip, dir * thigh, JointType::kHinge,
                                            {Mirror(knee_axis, right)}, {"flexion"}, {-5}, {150}));
-    const int ankle = sk.AddJoint(MakeJoint(
-        p + "ankle", knee, dir * shank, JointType::kUniversal,
-        {Mirror(-Vec3::UnitX(), right), Mirror(Vec3::UnitY(), right)}, {"dorsiflexion", "inversion"},
-        {-50, -25}, {30, 25}));
+    const int ankle =
+        sk.AddJoint(MakeJoint(p + "ankle", knee, dir * shank, JointType::kUniversal,
+                              {Mirror(-Vec3::UnitX(), right), Mirror(Vec3::UnitY(), right)},
+                              {"dorsiflexion", "inversion"}, {-50, -25}, {30, 25}));
     const Vec3 ankle_pos = sk.RestPosition(ankle);
     const Vec3 toe_pos(ankle_pos.x(), -(P::kBallOfFoot - P::kHeelBehindAnkle) * foot,
                        0.45 * ankle_z);
     const int toe = sk.AddJoint(MakeJoint(p + "toe", ankle, toe_pos - ankle_pos, JointType::kHinge,
                                           {-Vec3::UnitX()}, {"extension"}, {-30}, {60}));
-    sk.AddSite({p + "heel", ankle,
-                Vec3(0, P::kHeelBehindAnkle * foot, 0.3 * ankle_z - ankle_pos.z())});
+    sk.AddSite(
+        {p + "heel", ankle, Vec3(0, P::kHeelBehindAnkle * foot, 0.3 * ankle_z - ankle_pos.z())});
     sk.AddSite({p + "toe_tip", toe, Vec3(0, -(1.0 - P::kBallOfFoot) * foot, -0.1 * ankle_z)});
   }
   return sk;

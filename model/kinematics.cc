@@ -48,8 +48,7 @@ KinematicState ForwardKinematics(const Skeleton& skeleton, const Eigen::VectorXd
 }
 
 void AccumulatePointJacobian(const Skeleton& skeleton, const KinematicState& state, int joint,
-                             const Vec3& point_in_world, double w,
-                             Eigen::Ref<Eigen::Matrix3Xd> J) {
+                             const Vec3& point_in_world, double w, Eigen::Ref<Eigen::Matrix3Xd> J) {
   for (int j = joint; j >= 0; j = skeleton.joint(j).parent) {
     const int o = skeleton.dof_offset(j);
     const int n = skeleton.dof_count(j);

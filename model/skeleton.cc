@@ -8,10 +8,14 @@ namespace mocap {
 
 int DofCount(JointType type) {
   switch (type) {
-    case JointType::kFree: return 6;
-    case JointType::kBall: return 3;
-    case JointType::kUniversal: return 2;
-    case JointType::kHinge: return 1;
+    case JointType::kFree:
+      return 6;
+    case JointType::kBall:
+      return 3;
+    case JointType::kUniversal:
+      return 2;
+    case JointType::kHinge:
+      return 1;
   }
   return 0;
 }
@@ -20,10 +24,14 @@ int RotationCount(JointType type) { return type == JointType::kFree ? 3 : DofCou
 
 const char* JointTypeName(JointType type) {
   switch (type) {
-    case JointType::kFree: return "free";
-    case JointType::kBall: return "ball";
-    case JointType::kUniversal: return "universal";
-    case JointType::kHinge: return "hinge";
+    case JointType::kFree:
+      return "free";
+    case JointType::kBall:
+      return "ball";
+    case JointType::kUniversal:
+      return "universal";
+    case JointType::kHinge:
+      return "hinge";
   }
   return "?";
 }
@@ -89,9 +97,9 @@ Points3 Skeleton::RestPositions() const {
   Points3 p(num_joints(), 3);
   for (int i = 0; i < num_joints(); ++i) {
     const int parent = joints_[i].parent;
-    p.row(i) = (parent < 0 ? Vec3(joints_[i].offset)
-                           : Vec3(p.row(parent).transpose() + joints_[i].offset))
-                   .transpose();
+    p.row(i) =
+        (parent < 0 ? Vec3(joints_[i].offset) : Vec3(p.row(parent).transpose() + joints_[i].offset))
+            .transpose();
   }
   return p;
 }
@@ -116,7 +124,8 @@ Eigen::VectorXd Skeleton::LowerBounds() const {
       b.segment<3>(o).setConstant(-std::numeric_limits<double>::infinity());
       o += 3;
     }
-    for (size_t k = 0; k < joints_[i].lower.size(); ++k) b[o + static_cast<int>(k)] = joints_[i].lower[k];
+    for (size_t k = 0; k < joints_[i].lower.size(); ++k)
+      b[o + static_cast<int>(k)] = joints_[i].lower[k];
   }
   return b;
 }
@@ -129,7 +138,8 @@ Eigen::VectorXd Skeleton::UpperBounds() const {
       b.segment<3>(o).setConstant(std::numeric_limits<double>::infinity());
       o += 3;
     }
-    for (size_t k = 0; k < joints_[i].upper.size(); ++k) b[o + static_cast<int>(k)] = joints_[i].upper[k];
+    for (size_t k = 0; k < joints_[i].upper.size(); ++k)
+      b[o + static_cast<int>(k)] = joints_[i].upper[k];
   }
   return b;
 }
@@ -146,7 +156,8 @@ Status Skeleton::Validate() const {
     const std::string where = "skeleton: joint " + std::to_string(i) + " '" + j.name + "'";
     if (j.name.empty()) return InvalidArgument(where + ": empty name");
     if (!names.insert(j.name).second) return InvalidArgument(where + ": duplicate name");
-    if (i == 0 && j.parent != -1) return InvalidArgument(where + ": the first joint must be the root");
+    if (i == 0 && j.parent != -1)
+      return InvalidArgument(where + ": the first joint must be the root");
     if (i > 0 && (j.parent < 0 || j.parent >= i)) {
       return InvalidArgument(where + ": parent " + std::to_string(j.parent) +
                              " must be an earlier joint");

@@ -30,12 +30,12 @@ const char* JointTypeName(JointType type);
 
 struct Joint {
   std::string name;
-  int parent = -1;                 // index of the parent joint; -1 for the root
-  Vec3 offset = Vec3::Zero();      // rest position minus the parent's rest position (metres)
+  int parent = -1;             // index of the parent joint; -1 for the root
+  Vec3 offset = Vec3::Zero();  // rest position minus the parent's rest position (metres)
   JointType type = JointType::kBall;
-  std::vector<Vec3> axes;          // unit rotation axes in the joint's rest frame, RotationCount()
-  std::vector<double> lower;       // per rotation: lower limit (radians), may be -inf
-  std::vector<double> upper;       // per rotation: upper limit (radians), may be +inf
+  std::vector<Vec3> axes;     // unit rotation axes in the joint's rest frame, RotationCount()
+  std::vector<double> lower;  // per rotation: lower limit (radians), may be -inf
+  std::vector<double> upper;  // per rotation: upper limit (radians), may be +inf
   std::vector<std::string> dof_names;  // per rotation: e.g. "flexion"
 };
 

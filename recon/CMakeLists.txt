@@ -1,2 +1,24 @@
 # Reconstruction: cameras, captures, silhouettes, hulls, fitting, tracking, synthetic captures.
 # One library; sources listed per sub-folder.
+mocap_add_library(mocap_recon
+  SOURCES
+    # camera/: the camera model, calibration files, synthetic rigs
+    camera/camera.cc
+    camera/calibration_io.cc
+    camera/rig.cc
+    # raycast/: Embree ray casting and closest points
+    raycast/ray_caster.cc
+    # synth/: synthetic captures with known truth
+    synth/procedural_motion.cc
+    synth/renderer.cc
+    synth/image_effects.cc
+    synth/capture_check.cc
+    synth/synth_capture.cc
+  PUBLIC_DEPS
+    mocap_model
+    mocap::opencv
+    OpenMP::OpenMP_CXX
+  PRIVATE_DEPS
+    mocap::embree
+    nlohmann_json::nlohmann_json
+)

@@ -5,3 +5,26 @@ target_compile_definitions(mocap_test_support PRIVATE
 target_link_libraries(mocap_test_support PUBLIC GTest::gtest)
 
 mocap_add_test(model_kinematics_test SOURCES model/kinematics_test.cc DEPS mocap_model)
+mocap_add_test(model_mesh_io_test SOURCES model/mesh_io_test.cc DEPS mocap_model)
+mocap_add_test(model_makehuman_test SOURCES model/makehuman_test.cc
+  DEPS mocap_model nlohmann_json::nlohmann_json)
+mocap_add_test(model_joint_map_test SOURCES model/joint_map_test.cc DEPS mocap_model)
+mocap_add_test(model_bvh_test SOURCES model/bvh_test.cc DEPS mocap_model)
+mocap_add_test(model_iso_surface_test SOURCES model/iso_surface_test.cc DEPS mocap_model)
+mocap_add_test(model_mesh_cgal_test SOURCES model/mesh_cgal_test.cc DEPS mocap_model)
+mocap_add_test(model_body_template_test SOURCES model/body_template_test.cc DEPS mocap_model)
+mocap_add_test(recon_camera_test SOURCES recon/camera_test.cc DEPS mocap_recon)
+mocap_add_test(recon_calibration_io_test SOURCES recon/calibration_io_test.cc DEPS mocap_recon)
+mocap_add_test(recon_rig_test SOURCES recon/rig_test.cc DEPS mocap_recon)
+mocap_add_test(model_retarget_test SOURCES model/retarget_test.cc DEPS mocap_model)
+mocap_add_test(model_gltf_io_test SOURCES model/gltf_io_test.cc
+  DEPS mocap_model TinyGLTF::TinyGLTF)
+# The same source with the Khronos glTF validator's tests (needs node and
+# `npm ci --prefix tools/gltf-validator`; skips with that message otherwise).
+mocap_add_test(model_gltf_validator_test SOURCES model/gltf_io_test.cc
+  DEPS mocap_model TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json LABELS validator)
+target_compile_definitions(model_gltf_validator_test PRIVATE MOCAP_GLTF_VALIDATOR_TEST=1)
+mocap_add_test(recon_ray_caster_test SOURCES recon/ray_caster_test.cc DEPS mocap_recon)
+mocap_add_test(recon_renderer_test SOURCES recon/renderer_test.cc DEPS mocap_recon)
+mocap_add_test(recon_synth_capture_test SOURCES recon/synth_capture_test.cc DEPS mocap_recon nlohmann_json::nlohmann_json)
+mocap_add_test(recon_procedural_motion_test SOURCES recon/procedural_motion_test.cc DEPS mocap_recon)

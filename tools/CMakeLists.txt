@@ -1,1 +1,21 @@
 # The `mocap` command-line program (build/bin/mocap) and the benchmarks.
+mocap_add_executable(mocap
+  SOURCES
+    mocap/main.cc
+    mocap/synth_command.cc
+    mocap/terminal_progress.cc
+  DEPS
+    mocap_recon
+    CLI11::CLI11
+)
+target_compile_definitions(mocap PRIVATE
+  MOCAP_VERSION="${PROJECT_VERSION}"
+  MOCAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_include_directories(mocap PRIVATE ${PROJECT_SOURCE_DIR})
+
+if(MOCAP_BUILD_BENCHMARKS)
+  mocap_add_executable(synth_benchmark
+    SOURCES benchmarks/synth_benchmark.cc
+    DEPS mocap_recon benchmark::benchmark)
+  target_include_directories(synth_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
+endif()

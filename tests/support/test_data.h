@@ -20,9 +20,9 @@ std::filesystem::path ScratchDir(const std::string& name);
 }  // namespace mocap::testing
 
 // Skips the current test with a message naming the missing shared file.
-#define MOCAP_REQUIRE_SHARED_FILE(var, relative)                                           \
-  const std::filesystem::path var = ::mocap::testing::SharedDataFile(relative);           \
-  if (var.empty()) {                                                                      \
-    GTEST_SKIP() << "third-party data not found: " << (relative)                          \
-                 << " (looked in $MOCAP_SHARED_DATA and <source>/../shared/data)";         \
+#define MOCAP_REQUIRE_SHARED_FILE(var, relative)                                   \
+  const std::filesystem::path var = ::mocap::testing::SharedDataFile(relative);    \
+  if (var.empty()) {                                                               \
+    GTEST_SKIP() << "third-party data not found: " << (relative)                   \
+                 << " (looked in $MOCAP_SHARED_DATA and <source>/../shared/data)"; \
   }

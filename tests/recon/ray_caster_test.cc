@@ -1,0 +1,117 @@
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "recon/raycast/ray_caster.h"
+
+namespace mocap {
+namespace {
+
+// Axis-aligned unit cube [0,1]^3, outward triangles.
+TriMesh UnitCube() {
+  TriMesh m;
+  m.V.resize(8, 3);
+  for (int i = 0; i < 8; ++i) m.V.row(i) << (i & 1), (i >> 1) & 1, (i >> 2) & 1;
+  m.F.resize(12, 3);
+  m.F << 0, 2, 1, 1, 2, 3,  // z = 0
+      4, 5, 6, 5, 7, 6,     // z = 1
+      0, 1, 4, 1, 5, 4,     // y = 0
+      2, 6, 3, 3, 6, 7,     // y = 1
+      0, 4, 2, 2, 4, 6,     // x = 0
+      1, 3, 5, 3, 7, 5;     // x = 1
+  return m;
+}
+
+TEST(RayCaster, HitsTheCubeWhereGeometrySaysAndMissesBeside) {
+  auto caster = RayCaster::Create(UnitCube());
+  ASSERT_TRUE(caster.ok()) << caster.status().ToString();
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<float> u(0.02f, 0.98f);
+  std::vector<Ray> rays;
+  std::vector<float> expected;
+  for (int i = 0; i < 100; ++i) {
+    Ray r;
+    r.origin = Eigen::Vector3f(u(rng), u(rng), -2.0f);
+    r.direction = Eigen::Vector3f(0, 0, 1);
+    rays.push_back(r);
+    expected.push_back(2.0f);
+    Ray miss = r;
+    miss.origin.x() += 1.5f;  // beside the cube
+    rays.push_back(miss);
+    expected.push_back(-1.0f);
+  }
+  std::vector<RayHit> hits;
+  (*caster)->Intersect(rays, &hits);
+  ASSERT_EQ(hits.size(), rays.size());
+  for (size_t i = 0; i < rays.size(); ++i) {
+    if (expected[i] < 0) {
+      EXPECT_FALSE(hits[i].hit()) << i;
+    } else {
+      ASSERT_TRUE(hits[i].hit()) << i;
+      EXPECT_NEAR(hits[i].t, expected[i], 1e-5) << i;
+      EXPECT_LT(hits[i].face, 2) << "the bottom face (triangles 0, 1) is hit first";
+      const RayHit single = (*caster)->Intersect1(rays[i]);
+      EXPECT_EQ(single.face, hits[i].face);
+    }
+  }
+}
+
+TEST(RayCaster, UpdateVerticesMovesTheSurface) {
+  TriMesh cube = UnitCube();
+  auto caster = RayCaster::Create(cube);
+  ASSERT_TRUE(caster.ok());
+  Ray r;
+  r.origin = Eigen::Vector3f(0.5f, 0.5f, -2.0f);
+  r.direction = Eigen::Vector3f(0, 0, 1);
+  EXPECT_NEAR((*caster)->Intersect1(r).t, 2.0f, 1e-5);
+  cube.V.col(2).array() += 0.5;
+  ASSERT_TRUE((*caster)->UpdateVertices(cube.V).ok());
+  EXPECT_NEAR((*caster)->Intersect1(r).t, 2.5f, 1e-5);
+  EXPECT_FALSE((*caster)->UpdateVertices(cube.V.topRows(3)).ok());
+  // Occlusion respects tfar.
+  r.tfar = 2.4f;
+  EXPECT_FALSE((*caster)->Occluded1(r));
+  r.tfar = 2.6f;
+  EXPECT_TRUE((*caster)->Occluded1(r));
+}
+
+TEST(RayCaster, ClosestPointMatchesBruteForce) {
+  const TriMesh cube = UnitCube();
+  auto caster = RayCaster::Create(cube);
+  ASSERT_TRUE(caster.ok());
+  std::mt19937 rng(2);
+  std::uniform_real_distribution<double> u(-1.0, 2.0);
+  for (int i = 0; i < 200; ++i) {
+    const Vec3 p(u(rng), u(rng), u(rng));
+    double best = 1e9;
+    for (int f = 0; f < cube.num_faces(); ++f) {
+      const Vec3 q = ClosestPointOnTriangle(p, cube.V.row(cube.F(f, 0)), cube.V.row(cube.F(f, 1)),
+                                            cube.V.row(cube.F(f, 2)));
+      best = std::min(best, (q - p).norm());
+    }
+    // Distance to the cube's surface, from the box distance (outside) or the nearest face (inside).
+    const Vec3 clamped = p.cwiseMax(0.0).cwiseMin(1.0);
+    const bool inside = (p.array() > 0).all() && (p.array() < 1).all();
+    const double analytic =
+        inside ? std::min(p.minCoeff(), (1.0 - p.array()).minCoeff()) : (p - clamped).norm();
+    EXPECT_NEAR(best, analytic, 1e-9);
+    const ClosestPoint c = (*caster)->Closest(p);
+    ASSERT_GE(c.face, 0);
+    EXPECT_NEAR(c.distance, analytic, 1e-9);
+    // With a radius below the distance there is no answer.
+    if (analytic > 0.01) {
+      EXPECT_LT((*caster)->Closest(p, analytic * 0.5).face, 0);
+    }
+  }
+}
+
+TEST(RayCaster, RejectsBadMeshes) {
+  TriMesh empty;
+  EXPECT_FALSE(RayCaster::Create(empty).ok());
+  TriMesh bad = UnitCube();
+  bad.F(0, 0) = 99;
+  EXPECT_FALSE(RayCaster::Create(bad).ok());
+}
+
+}  // namespace
+}  // namespace mocap

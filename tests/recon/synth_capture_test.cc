@@ -1,0 +1,182 @@
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "model/canonical_skeleton.h"
+#include "model/mesh_io.h"
+#include "recon/camera/calibration_io.h"
+#include "recon/synth/capture_check.h"
+#include "recon/synth/synth_capture.h"
+#include "tests/support/test_data.h"
+
+namespace mocap {
+namespace {
+
+namespace fs = std::filesystem;
+
+SynthOptions SmallCapture(const fs::path& out) {
+  SynthOptions o;
+  o.out_dir = out;
+  o.num_frames = 3;
+  o.rig.num_cameras = 4;
+  o.rig.width = o.rig.height = 320;
+  o.rig.focal_length_px = 430.0 * 320 / 1024;  // the default field of view
+  return o;
+}
+
+nlohmann::json ReadJson(const fs::path& p) {
+  std::ifstream f(p);
+  nlohmann::json j;
+  f >> j;
+  return j;
+}
+
+TEST(SynthCapture, WritesTheCaptureLayoutAndPassesItsOwnCheck) {
+  const fs::path out = testing::ScratchDir("synth_layout");
+  auto summary = WriteSyntheticCapture(SmallCapture(out));
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  EXPECT_EQ(summary->num_frames, 3);
+  EXPECT_EQ(summary->num_cameras, 4);
+  for (const char* f : {"intri.yml", "extri.yml", "capture.json", "truth/joints.json",
+                        "truth/poses.json", "truth/subject.json", "truth/meshes/000002.ply",
+                        "images/00/000000.jpg", "masks/03/000002.png", "background/01.png",
+                        "truth/masks/02/000001.png", "truth/cameras/intri.yml"}) {
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  }
+  // The calibration opens in OpenCV's own reader with the EasyMocap keys.
+  cv::FileStorage intri((out / "intri.yml").string(), cv::FileStorage::READ);
+  ASSERT_TRUE(intri.isOpened());
+  std::vector<std::string> names;
+  intri["names"] >> names;
+  ASSERT_EQ(names.size(), 4u);
+  cv::Mat K;
+  intri["K_" + names[0]] >> K;
+  EXPECT_EQ(K.rows, 3);
+  EXPECT_NEAR(K.at<double>(0, 0), 430.0 * 320 / 1024, 1e-9);
+  cv::FileStorage extri((out / "extri.yml").string(), cv::FileStorage::READ);
+  cv::Mat R, T;
+  extri["R_" + names[1]] >> R;
+  extri["T_" + names[1]] >> T;
+  EXPECT_EQ(R.total(), 3u);
+  EXPECT_EQ(T.total(), 3u);
+  // joints.json in the design's format with the canonical joints.
+  const nlohmann::json joints = ReadJson(out / "truth/joints.json");
+  EXPECT_EQ(joints["format"], "mocap.joints/1");
+  EXPECT_EQ(joints["joint_names"].get<std::vector<std::string>>(), CanonicalJointNames());
+  ASSERT_EQ(joints["frames"].size(), 3u);
+  EXPECT_EQ(joints["frames"][2]["joints"].size(), CanonicalJointNames().size());
+  // Images have the calibration's size.
+  const cv::Mat img = cv::imread((out / "images/00/000000.jpg").string());
+  EXPECT_EQ(img.cols, 320);
+  EXPECT_EQ(img.rows, 320);
+
+  auto check = CheckSyntheticCapture(out);
+  ASSERT_TRUE(check.ok()) << check.status().ToString();
+  EXPECT_TRUE(check->passed);
+  for (const auto& p : check->problems) ADD_FAILURE() << p;
+  // Rendering and the check's rasteriser sample the same pixel centres: they may differ only
+  // on pixels whose centre lies within float rounding of an edge.
+  EXPECT_GT(check->min_mesh_iou, 0.995);
+  EXPECT_EQ(check->vertices_inside_fraction, 1.0);
+  EXPECT_EQ(check->joints_inside_fraction, 1.0);
+  EXPECT_LT(check->max_calibration_rotation_error, 1e-9);
+}
+
+TEST(SynthCapture, CheckCatchesAWrongCameraConvention) {
+  const fs::path out = testing::ScratchDir("synth_wrong_convention");
+  ASSERT_TRUE(WriteSyntheticCapture(SmallCapture(out)).ok());
+  // Replace the true calibration by one with R transposed (the camera-to-world mistake).
+  auto cams = ReadCaptureCalibration(out / "truth" / "cameras");
+  ASSERT_TRUE(cams.ok());
+  for (Camera& c : *cams) {
+    const Vec3 centre = c.Centre();
+    c.R.transposeInPlace();
+    c.T = -c.R * centre;
+  }
+  ASSERT_TRUE(WriteEasyMocapCalibration(*cams, out / "truth/cameras/intri.yml",
+                                        out / "truth/cameras/extri.yml")
+                  .ok());
+  auto check = CheckSyntheticCapture(out);
+  ASSERT_TRUE(check.ok());
+  EXPECT_FALSE(check->passed);
+  EXPECT_FALSE(check->problems.empty());
+}
+
+TEST(SynthCapture, RealismDegradesWhatItShouldAndKeepsTheTruthExact) {
+  const fs::path out = testing::ScratchDir("synth_realism");
+  SynthOptions o = SmallCapture(out);
+  o.EnableRealism();
+  o.calibration_rotation_error = 0.5;
+  o.calibration_translation_error = 0.01;
+  ASSERT_TRUE(WriteSyntheticCapture(o).ok());
+  auto check = CheckSyntheticCapture(out);
+  ASSERT_TRUE(check.ok());
+  EXPECT_TRUE(check->passed) << "the truth stays exact under every imperfection";
+  // The written calibration is off by about the sigmas (per-axis sigma 0.5 deg, 1 cm).
+  EXPECT_GT(check->max_calibration_rotation_error, 0.1);
+  EXPECT_LT(check->max_calibration_rotation_error, 3.0);
+  EXPECT_GT(check->max_calibration_centre_error, 0.002);
+  EXPECT_LT(check->max_calibration_centre_error, 0.5);
+  // The capture's masks are noisy copies of the exact ones.
+  const cv::Mat noisy = cv::imread((out / "masks/00/000001.png").string(), cv::IMREAD_GRAYSCALE);
+  const cv::Mat exact =
+      cv::imread((out / "truth/masks/00/000001.png").string(), cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(noisy.empty());
+  ASSERT_FALSE(exact.empty());
+  const int differ = cv::countNonZero(noisy != exact);
+  EXPECT_GT(differ, 10);
+  EXPECT_LT(differ, 0.5 * cv::countNonZero(exact));
+}
+
+TEST(SynthCapture, RejectsBadOptionsBeforeWritingAnything) {
+  const fs::path out = testing::ScratchDir("synth_bad") / "capture";
+  SynthOptions o = SmallCapture(out);
+  o.image_format = "gif";
+  auto r = WriteSyntheticCapture(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("image_format"), std::string::npos);
+  o = SmallCapture(out);
+  o.bvh_path = out / "missing.bvh";
+  r = WriteSyntheticCapture(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("missing.bvh"), std::string::npos);
+  o = SmallCapture(out);
+  o.shape.thigh_length = 5.0;
+  EXPECT_FALSE(WriteSyntheticCapture(o).ok());
+  EXPECT_FALSE(fs::exists(out / "images"));
+}
+
+TEST(SynthCapture, MakeHumanBodyDrivenByACmuClip) {
+  MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
+  MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
+  const fs::path out = testing::ScratchDir("synth_makehuman");
+  SynthOptions o = SmallCapture(out);
+  o.subject = SynthSubject::kMakeHuman;
+  o.makehuman_dir = mh.parent_path();
+  o.bvh_path = bvh;
+  o.num_frames = 4;
+  auto summary = WriteSyntheticCapture(o);
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  EXPECT_EQ(summary->subject, "makehuman");
+  EXPECT_EQ(summary->num_vertices, 13380);
+  auto check = CheckSyntheticCapture(out);
+  ASSERT_TRUE(check.ok()) << check.status().ToString();
+  EXPECT_TRUE(check->passed);
+  for (const auto& p : check->problems) ADD_FAILURE() << p;
+  EXPECT_GT(check->min_mesh_iou, 0.995);
+  // The walker stays on the floor: the lowest truth vertex of every frame within 3 cm of z = 0.
+  for (int f = 0; f < 4; ++f) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "truth/meshes/%06d.ply", f);
+    auto mesh = ReadMesh(out / name);
+    ASSERT_TRUE(mesh.ok());
+    EXPECT_NEAR(mesh->V.col(2).minCoeff(), 0.0, 0.03) << "frame " << f;
+  }
+}
+
+}  // namespace
+}  // namespace mocap

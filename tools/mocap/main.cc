@@ -1,0 +1,36 @@
+// The `mocap` command-line program: one binary, one subcommand per job.
+#include <CLI/CLI.hpp>
+
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <iostream>
+
+#include "tools/mocap/commands.h"
+
+namespace {
+
+std::atomic<bool> g_cancel{false};
+
+void OnSignal(int) { g_cancel.store(true); }
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  CLI::App app{
+      "mocap: markerless volumetric motion capture from synchronised, calibrated multi-view "
+      "video"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", std::string("mocap ") + MOCAP_VERSION);
+  mocap::cli::Context context{&g_cancel};
+  mocap::cli::AddSynthCommand(app, context);
+  mocap::cli::AddDemoCommand(app, context);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  return context.exit_code;
+}
