@@ -14,7 +14,9 @@
 namespace mocap {
 
 // Per-subject shape: stature, then segment length and girth multipliers (1 = the average
-// proportions of ShapeProportions for that stature).
+// proportions of ShapeProportions for that stature). Length multipliers act on their segment
+// alone, so a body with longer legs is taller than `stature`: the skeleton's head_top site
+// gives the resulting height.
 struct ShapeParams {
   double stature = 1.75;          // standing height, floor to top of head (m), default 1.75
   double torso_length = 1.0;      // pelvis to neck base, default 1

@@ -248,14 +248,27 @@ Status SceneRenderer::Render(const Points3& V, double gain, std::vector<Rendered
   const Eigen::Vector3f light = m.light.cast<float>();
   const float ambient = static_cast<float>(m.options.ambient);
 
-  views->assign(m.cameras.size(), RenderedView());
+  // The caller's images are reused from frame to frame: no allocation (and no page faults) in
+  // the steady state.
+  views->resize(m.cameras.size());
   for (size_t ci = 0; ci < m.cameras.size(); ++ci) {
     const Camera& cam = m.cameras[ci];
     RenderedView& view = (*views)[ci];
-    m.plates[ci].convertTo(view.colour, -1, gain);
-    view.mask = cv::Mat::zeros(cam.height, cam.width, CV_8UC1);
-    if (m.options.render_depth) view.depth = cv::Mat::zeros(cam.height, cam.width, CV_32FC1);
-    if (m.options.render_labels) view.labels = cv::Mat::zeros(cam.height, cam.width, CV_8UC1);
+    if (gain == 1.0) {
+      m.plates[ci].copyTo(view.colour);
+    } else {
+      m.plates[ci].convertTo(view.colour, -1, gain);
+    }
+    view.mask.create(cam.height, cam.width, CV_8UC1);
+    view.mask.setTo(0);
+    if (m.options.render_depth) {
+      view.depth.create(cam.height, cam.width, CV_32FC1);
+      view.depth.setTo(0);
+    }
+    if (m.options.render_labels) {
+      view.labels.create(cam.height, cam.width, CV_8UC1);
+      view.labels.setTo(0);
+    }
     // Pixel bounding box of the region (the whole image if a corner is behind the camera).
     int x0 = cam.width, y0 = cam.height, x1 = -1, y1 = -1;
     bool whole = false;

@@ -13,6 +13,8 @@
 #include "model/kinematics.h"
 #include "tests/support/test_data.h"
 
+#include "tests/support/random_pose.h"
+
 namespace mocap {
 namespace {
 
@@ -221,18 +223,7 @@ TEST(Bvh, SmallFileCoversChannelVariants) {
   EXPECT_NE(bad.status().message().find("Xposition is animated"), std::string::npos);
 }
 
-// A random pose inside the limits (root rotation within +-pi, translation within +-1 m).
-Eigen::VectorXd RandomPose(const Skeleton& sk, std::mt19937& rng) {
-  Eigen::VectorXd q(sk.num_dofs());
-  const Eigen::VectorXd lo = sk.LowerBounds(), hi = sk.UpperBounds();
-  std::uniform_real_distribution<double> u(0.0, 1.0);
-  for (int d = 0; d < q.size(); ++d) {
-    const double a = std::isfinite(lo[d]) ? lo[d] : (d < 3 ? -1.0 : -kPi);
-    const double b = std::isfinite(hi[d]) ? hi[d] : (d < 3 ? 1.0 : kPi);
-    q[d] = a + (b - a) * u(rng);
-  }
-  return q;
-}
+using testing::RandomPose;
 
 // (c) our skeleton -> BVH file -> our skeleton keeps every joint's world position. The file keeps
 // 8 decimals of its units and of degrees: <= 5e-9 m per offset even in metres and 9e-11 rad per

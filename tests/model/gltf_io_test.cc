@@ -26,6 +26,8 @@
 #include <nlohmann/json.hpp>
 #endif
 
+#include "tests/support/random_pose.h"
+
 namespace mocap {
 namespace {
 
@@ -106,18 +108,7 @@ BodyModel MakeTestBody() {
   return body;
 }
 
-// A random pose inside the joint limits (root within +-1 m and +-pi).
-Eigen::VectorXd RandomPose(const Skeleton& sk, std::mt19937& rng) {
-  Eigen::VectorXd q(sk.num_dofs());
-  const Eigen::VectorXd lo = sk.LowerBounds(), hi = sk.UpperBounds();
-  std::uniform_real_distribution<double> u(0.0, 1.0);
-  for (int d = 0; d < q.size(); ++d) {
-    const double a = std::isfinite(lo[d]) ? lo[d] : (d < 3 ? -1.0 : -kPi);
-    const double b = std::isfinite(hi[d]) ? hi[d] : (d < 3 ? 1.0 : kPi);
-    q[d] = a + (b - a) * u(rng);
-  }
-  return q;
-}
+using testing::RandomPose;
 
 tinygltf::Model LoadRaw(const fs::path& path) {
   tinygltf::TinyGLTF loader;

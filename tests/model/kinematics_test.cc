@@ -6,21 +6,12 @@
 #include "model/kinematics.h"
 #include "model/skinning.h"
 
+#include "tests/support/random_pose.h"
+
 namespace mocap {
 namespace {
 
-// A random pose inside the joint limits (root rotations within +-pi).
-Eigen::VectorXd RandomPose(const Skeleton& sk, std::mt19937& rng) {
-  Eigen::VectorXd q(sk.num_dofs());
-  const Eigen::VectorXd lo = sk.LowerBounds(), hi = sk.UpperBounds();
-  std::uniform_real_distribution<double> u(0.0, 1.0);
-  for (int d = 0; d < q.size(); ++d) {
-    const double a = std::isfinite(lo[d]) ? lo[d] : (d < 3 ? -1.0 : -kPi);
-    const double b = std::isfinite(hi[d]) ? hi[d] : (d < 3 ? 1.0 : kPi);
-    q[d] = a + (b - a) * u(rng);
-  }
-  return q;
-}
+using testing::RandomPose;
 
 TEST(CanonicalSkeleton, HasTheDesignsJointsAndValidates) {
   const Skeleton sk = MakeCanonicalSkeleton();

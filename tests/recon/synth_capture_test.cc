@@ -6,7 +6,9 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "model/body_template.h"
 #include "model/canonical_skeleton.h"
+#include "model/gltf_io.h"
 #include "model/mesh_io.h"
 #include "recon/camera/calibration_io.h"
 #include "recon/synth/capture_check.h"
@@ -176,6 +178,72 @@ TEST(SynthCapture, MakeHumanBodyDrivenByACmuClip) {
     ASSERT_TRUE(mesh.ok());
     EXPECT_NEAR(mesh->V.col(2).minCoeff(), 0.0, 0.03) << "frame " << f;
   }
+}
+
+TEST(SynthCapture, DistortedLensesStillAgreeWithTheTruth) {
+  // The renderer casts each pixel's undistorted ray; the check projects with the distortion
+  // polynomial: agreement means the two directions of the lens model match.
+  const fs::path out = testing::ScratchDir("synth_distorted");
+  SynthOptions o = SmallCapture(out);
+  o.rig.distortion << -0.12, 0.03, 0.001, -0.0005, 0.0;
+  o.num_frames = 2;
+  ASSERT_TRUE(WriteSyntheticCapture(o).ok());
+  auto check = CheckSyntheticCapture(out);
+  ASSERT_TRUE(check.ok()) << check.status().ToString();
+  EXPECT_TRUE(check->passed);
+  EXPECT_GT(check->min_mesh_iou, 0.99);
+}
+
+TEST(SynthCapture, GltfSubjectRendersLikeTheModelItWasWrittenFrom) {
+  const fs::path out = testing::ScratchDir("synth_gltf");
+  auto body = MakeTemplateBody();
+  ASSERT_TRUE(body.ok());
+  const fs::path glb = out / "subject.glb";
+  ASSERT_TRUE(WriteGlb(*body, glb).ok());
+  SynthOptions o = SmallCapture(out / "capture");
+  o.subject = SynthSubject::kGltf;
+  o.gltf_path = glb;
+  o.num_frames = 2;
+  auto summary = WriteSyntheticCapture(o);
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  EXPECT_EQ(summary->subject, "gltf");
+  EXPECT_EQ(summary->num_vertices, body->rest_mesh.num_vertices());
+  auto check = CheckSyntheticCapture(out / "capture");
+  ASSERT_TRUE(check.ok());
+  EXPECT_TRUE(check->passed);
+  // The same motion on the template itself gives the same truth joints (1e-5 m: the file keeps
+  // floats).
+  SynthOptions t = SmallCapture(out / "template");
+  t.num_frames = 2;
+  ASSERT_TRUE(WriteSyntheticCapture(t).ok());
+  const nlohmann::json a = ReadJson(out / "capture/truth/joints.json");
+  const nlohmann::json b = ReadJson(out / "template/truth/joints.json");
+  for (int f = 0; f < 2; ++f) {
+    for (size_t j = 0; j < CanonicalJointNames().size(); ++j) {
+      for (int k = 0; k < 3; ++k) {
+        EXPECT_NEAR(a["frames"][f]["joints"][j][k].get<double>(),
+                    b["frames"][f]["joints"][j][k].get<double>(), 1e-5);
+      }
+    }
+  }
+}
+
+TEST(SynthCapture, TemplateDrivenByABvhFileOfAnotherNaming) {
+  MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/02_02.bvh");
+  const fs::path out = testing::ScratchDir("synth_template_bvh");
+  SynthOptions o = SmallCapture(out);
+  o.bvh_path = bvh;
+  o.num_frames = 3;
+  auto summary = WriteSyntheticCapture(o);
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  const nlohmann::json subject = ReadJson(out / "truth/subject.json");
+  EXPECT_EQ(subject["motion"]["kind"], "bvh");
+  // 120 fps resampled to 30: every fourth source frame.
+  EXPECT_EQ(subject["motion"]["source_frames"].get<std::vector<int>>(),
+            (std::vector<int>{0, 4, 8}));
+  auto check = CheckSyntheticCapture(out);
+  ASSERT_TRUE(check.ok());
+  EXPECT_TRUE(check->passed);
 }
 
 }  // namespace
