@@ -1,5 +1,6 @@
 #include "recon/synth/image_effects.h"
 
+#include <cmath>
 #include <random>
 #include <vector>
 
@@ -9,13 +10,23 @@ namespace mocap {
 
 void AddImageNoise(cv::Mat* bgr, double sigma, uint32_t seed) {
   if (sigma <= 0 || bgr->empty()) return;
-  cv::Mat noise(bgr->size(), CV_32FC3);
-  cv::RNG rng(seed);
-  rng.fill(noise, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(sigma));
-  cv::Mat f;
-  bgr->convertTo(f, CV_32FC3);
-  f += noise;
-  f.convertTo(*bgr, CV_8UC3);  // saturates to [0, 255]
+  // Per-pixel Gaussian draws for every megapixel frame dominate a capture's writing time, so
+  // the noise comes from a tile drawn once per (size, sigma) and read at a random offset: each
+  // frame still gets different, spatially uncorrelated noise.
+  constexpr int kMargin = 97;
+  thread_local cv::Mat tile;
+  thread_local double tile_sigma = -1;
+  const cv::Size need(bgr->cols + kMargin, bgr->rows + kMargin);
+  if (tile.size() != need || tile_sigma != sigma) {
+    tile.create(need, CV_16SC3);
+    cv::RNG rng(0x9e3779b9u);
+    rng.fill(tile, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(sigma));
+    tile_sigma = sigma;
+  }
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> off(0, kMargin - 1);
+  const cv::Rect roi(off(rng), off(rng), bgr->cols, bgr->rows);
+  cv::add(*bgr, tile(roi), *bgr, cv::noArray(), CV_8UC3);  // saturates to [0, 255]
 }
 
 cv::Mat AddMaskNoise(const cv::Mat& mask, const MaskNoiseOptions& o, uint32_t seed) {
@@ -24,25 +35,33 @@ cv::Mat AddMaskNoise(const cv::Mat& mask, const MaskNoiseOptions& o, uint32_t se
   std::mt19937 rng(seed);
   if (o.boundary_jitter > 0) {
     // Signed distance to the outline (positive inside), plus a smooth random field: the outline
-    // moves in and out by up to about the jitter amplitude.
-    cv::Mat inside, outside;
-    cv::distanceTransform(mask, inside, cv::DIST_L2, 3);
-    cv::Mat inv = 255 - mask;
-    cv::distanceTransform(inv, outside, cv::DIST_L2, 3);
-    cv::Mat sd = inside - outside;
-    const int cell = 24;
-    cv::Mat coarse(mask.rows / cell + 2, mask.cols / cell + 2, CV_32FC1);
-    std::uniform_real_distribution<float> u(-1.0f, 1.0f);
-    for (int y = 0; y < coarse.rows; ++y) {
-      for (int x = 0; x < coarse.cols; ++x) coarse.at<float>(y, x) = u(rng);
+    // moves in and out by up to about the jitter amplitude. Only the subject's neighbourhood
+    // can change, so the work is done there.
+    const cv::Rect box = cv::boundingRect(mask);
+    if (box.area() > 0) {
+      const int pad = static_cast<int>(std::ceil(o.boundary_jitter)) + 4;
+      const cv::Rect roi = (box + cv::Point(-pad, -pad) + cv::Size(2 * pad, 2 * pad)) &
+                           cv::Rect(0, 0, mask.cols, mask.rows);
+      const cv::Mat sub = mask(roi);
+      cv::Mat inside, outside;
+      cv::distanceTransform(sub, inside, cv::DIST_L2, 3);
+      cv::Mat inv = 255 - sub;
+      cv::distanceTransform(inv, outside, cv::DIST_L2, 3);
+      cv::Mat sd = inside - outside;
+      const int cell = 24;
+      cv::Mat coarse(roi.height / cell + 2, roi.width / cell + 2, CV_32FC1);
+      std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+      for (int y = 0; y < coarse.rows; ++y) {
+        for (int x = 0; x < coarse.cols; ++x) coarse.at<float>(y, x) = u(rng);
+      }
+      cv::Mat field;
+      cv::resize(coarse, field, cv::Size(coarse.cols * cell, coarse.rows * cell), 0, 0,
+                 cv::INTER_CUBIC);
+      field = field(cv::Rect(0, 0, roi.width, roi.height)) * static_cast<float>(o.boundary_jitter);
+      cv::Mat moved = sd + field;
+      cv::Mat bin = moved > 0;
+      bin.copyTo(out(roi));
     }
-    cv::Mat field;
-    cv::resize(coarse, field, cv::Size(coarse.cols * cell, coarse.rows * cell), 0, 0,
-               cv::INTER_CUBIC);
-    field = field(cv::Rect(0, 0, mask.cols, mask.rows)) * static_cast<float>(o.boundary_jitter);
-    cv::Mat moved = sd + field;
-    cv::Mat bin = moved > 0;
-    bin.copyTo(out);
   }
   if (o.holes > 0) {
     std::vector<cv::Point> inside_pts;
@@ -56,12 +75,13 @@ cv::Mat AddMaskNoise(const cv::Mat& mask, const MaskNoiseOptions& o, uint32_t se
     }
   }
   if (o.speckle > 0) {
-    std::uniform_real_distribution<double> u(0.0, 1.0);
-    for (int y = 0; y < out.rows; ++y) {
-      uint8_t* row = out.ptr<uint8_t>(y);
-      for (int x = 0; x < out.cols; ++x) {
-        if (u(rng) < o.speckle) row[x] = row[x] ? 0 : 255;
-      }
+    // Flip about speckle * #pixels pixels at uniformly random places.
+    const double n = static_cast<double>(out.total());
+    std::binomial_distribution<long> count(static_cast<long>(n), o.speckle);
+    std::uniform_int_distribution<int> px(0, out.cols - 1), py(0, out.rows - 1);
+    for (long k = count(rng); k > 0; --k) {
+      uint8_t& v = out.at<uint8_t>(py(rng), px(rng));
+      v = v ? 0 : 255;
     }
   }
   return out;

@@ -159,5 +159,23 @@ TEST(ImageEffects, MaskNoiseChangesTheOutlineByAboutTheJitter) {
   EXPECT_EQ(cv::countNonZero(AddMaskNoise(mask, MaskNoiseOptions(), 5) != mask), 0);
 }
 
+TEST(ImageEffects, ImageNoiseHasTheAskedSigmaAndDiffersBetweenSeeds) {
+  const cv::Mat grey(240, 320, CV_8UC3, cv::Scalar::all(128));
+  cv::Mat a = grey.clone(), b = grey.clone(), c = grey.clone();
+  AddImageNoise(&a, 4.0, 1);
+  AddImageNoise(&b, 4.0, 2);
+  AddImageNoise(&c, 4.0, 1);
+  cv::Mat diff;
+  a.convertTo(diff, CV_32FC3);
+  diff -= cv::Scalar::all(128);
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(diff.reshape(1), mean, stddev);
+  // 230k samples of N(0, 4) rounded to integers: mean within 0.1, sigma within 5%.
+  EXPECT_NEAR(mean[0], 0.0, 0.1);
+  EXPECT_NEAR(stddev[0], 4.0, 0.2);
+  EXPECT_GT(cv::norm(a, b, cv::NORM_L1), 0.5 * a.total()) << "different seeds, different noise";
+  EXPECT_EQ(cv::norm(a, c, cv::NORM_L1), 0.0) << "the same seed repeats";
+}
+
 }  // namespace
 }  // namespace mocap
