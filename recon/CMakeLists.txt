@@ -14,6 +14,8 @@ mocap_add_library(mocap_recon
     synth/image_effects.cc
     synth/capture_check.cc
     synth/synth_capture.cc
+    # capture/: capture folders, checked on opening and read frame by frame
+    capture/capture.cc
   PUBLIC_DEPS
     mocap_model
     mocap::opencv

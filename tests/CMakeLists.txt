@@ -28,3 +28,4 @@ mocap_add_test(recon_ray_caster_test SOURCES recon/ray_caster_test.cc DEPS mocap
 mocap_add_test(recon_renderer_test SOURCES recon/renderer_test.cc DEPS mocap_recon)
 mocap_add_test(recon_synth_capture_test SOURCES recon/synth_capture_test.cc DEPS mocap_recon nlohmann_json::nlohmann_json)
 mocap_add_test(recon_procedural_motion_test SOURCES recon/procedural_motion_test.cc DEPS mocap_recon)
+mocap_add_test(recon_capture_test SOURCES recon/capture_test.cc DEPS mocap_recon)
