@@ -6,6 +6,7 @@ mocap_add_library(mocap_recon
     camera/camera.cc
     camera/calibration_io.cc
     camera/rig.cc
+    camera/calibration_import.cc
     # raycast/: Embree ray casting and closest points
     raycast/ray_caster.cc
     # synth/: synthetic captures with known truth

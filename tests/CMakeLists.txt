@@ -15,6 +15,7 @@ mocap_add_test(model_mesh_cgal_test SOURCES model/mesh_cgal_test.cc DEPS mocap_m
 mocap_add_test(model_body_template_test SOURCES model/body_template_test.cc DEPS mocap_model)
 mocap_add_test(recon_camera_test SOURCES recon/camera_test.cc DEPS mocap_recon)
 mocap_add_test(recon_calibration_io_test SOURCES recon/calibration_io_test.cc DEPS mocap_recon)
+mocap_add_test(recon_calibration_import_test SOURCES recon/calibration_import_test.cc DEPS mocap_recon)
 mocap_add_test(recon_rig_test SOURCES recon/rig_test.cc DEPS mocap_recon)
 mocap_add_test(model_retarget_test SOURCES model/retarget_test.cc DEPS mocap_model)
 mocap_add_test(model_gltf_io_test SOURCES model/gltf_io_test.cc
@@ -29,3 +30,8 @@ mocap_add_test(recon_renderer_test SOURCES recon/renderer_test.cc DEPS mocap_rec
 mocap_add_test(recon_synth_capture_test SOURCES recon/synth_capture_test.cc DEPS mocap_recon nlohmann_json::nlohmann_json)
 mocap_add_test(recon_procedural_motion_test SOURCES recon/procedural_motion_test.cc DEPS mocap_recon)
 mocap_add_test(recon_capture_test SOURCES recon/capture_test.cc DEPS mocap_recon)
+
+add_test(NAME cli_test
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:mocap>
+          ${CMAKE_BINARY_DIR}/tests/scratch/cli)
+set_tests_properties(cli_test PROPERTIES TIMEOUT 300)

@@ -3,6 +3,7 @@ mocap_add_executable(mocap
   SOURCES
     mocap/main.cc
     mocap/synth_command.cc
+    mocap/calib_command.cc
     mocap/terminal_progress.cc
   DEPS
     mocap_recon

@@ -17,5 +17,6 @@ struct Context {
 
 void AddSynthCommand(CLI::App& app, Context& context);
 void AddDemoCommand(CLI::App& app, Context& context);
+void AddConvertCalibCommand(CLI::App& app, Context& context);
 
 }  // namespace mocap::cli

@@ -27,6 +27,7 @@ int main(int argc, char** argv) {
   mocap::cli::Context context{&g_cancel};
   mocap::cli::AddSynthCommand(app, context);
   mocap::cli::AddDemoCommand(app, context);
+  mocap::cli::AddConvertCalibCommand(app, context);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# End-to-end checks of the `mocap` program: exit codes, outputs and error messages.
+#   cli_test.sh MOCAP_BINARY SCRATCH_DIR
+set -u
+mocap=$1
+scratch=$2
+rm -rf "$scratch" && mkdir -p "$scratch"
+fail=0
+check() {  # check NAME CONDITION...
+  local name=$1
+  shift
+  if "$@"; then echo "ok: $name"; else echo "FAILED: $name"; fail=1; fi
+}
+
+# A small synthetic capture, checked against its truth by the program itself.
+"$mocap" synth --out "$scratch/cap" --frames 2 --cameras 3 --resolution 200 --focal 84 --check \
+  > "$scratch/synth.out" 2>&1
+check "synth --check exits 0" test $? -eq 0
+check "synth --check passes" grep -q "check: PASSED" "$scratch/synth.out"
+check "synth writes calibration" test -s "$scratch/cap/intri.yml" -a -s "$scratch/cap/extri.yml"
+check "synth writes 3 cameras of images" test "$(ls "$scratch/cap/images" | wc -l)" -eq 3
+
+# Bad options: a clear message and a non-zero exit, nothing written.
+"$mocap" synth --out "$scratch/bad" --shape thigh_girth=9 > "$scratch/bad.out" 2>&1
+check "bad shape value exits non-zero" test $? -ne 0
+check "bad shape value is named" grep -q "thigh_girth" "$scratch/bad.out"
+check "bad shape writes nothing" test ! -e "$scratch/bad/images"
+"$mocap" synth --out "$scratch/bad" --distortion 1,2 > "$scratch/bad2.out" 2>&1
+check "short distortion exits non-zero" test $? -ne 0
+check "short distortion says five numbers" grep -q "five numbers" "$scratch/bad2.out"
+"$mocap" synth --out "$scratch/bad" --bvh "$scratch/none.bvh" > "$scratch/bad3.out" 2>&1
+check "missing BVH exits non-zero" test $? -ne 0
+check "missing BVH is named" grep -q "none.bvh" "$scratch/bad3.out"
+
+# convert-calib: the capture's own EasyMocap folder converts to the same cameras.
+"$mocap" convert-calib "$scratch/cap" --out "$scratch/conv" > "$scratch/conv.out" 2>&1
+check "convert-calib exits 0" test $? -eq 0
+check "convert-calib lists 3 cameras" test "$(grep -c '^camera ' "$scratch/conv.out")" -eq 3
+"$mocap" convert-calib "$scratch/nothing.toml" --out "$scratch/conv2" > "$scratch/conv2.out" 2>&1
+check "convert-calib of a missing file exits non-zero" test $? -ne 0
+check "convert-calib names the missing file" grep -q "nothing.toml" "$scratch/conv2.out"
+
+exit $fail
