@@ -12,6 +12,7 @@
 
 #include "model/mesh_io.h"
 #include "recon/camera/calibration_io.h"
+#include "recon/raycast/mesh_raster.h"
 
 namespace mocap {
 
@@ -23,31 +24,6 @@ std::string FrameName(int frame) {
   std::ostringstream s;
   s << std::setw(6) << std::setfill('0') << frame;
   return s.str();
-}
-
-// Sets the pixels whose centres lie inside triangle (a, b, c), either orientation.
-void RasteriseTriangle(const cv::Point2d& a, const cv::Point2d& b, const cv::Point2d& c,
-                       cv::Mat* raster) {
-  const double area = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
-  if (std::abs(area) < 1e-12) return;
-  const double s = area > 0 ? 1.0 : -1.0;
-  const int x0 = std::max(0, static_cast<int>(std::ceil(std::min({a.x, b.x, c.x}))));
-  const int x1 =
-      std::min(raster->cols - 1, static_cast<int>(std::floor(std::max({a.x, b.x, c.x}))));
-  const int y0 = std::max(0, static_cast<int>(std::ceil(std::min({a.y, b.y, c.y}))));
-  const int y1 =
-      std::min(raster->rows - 1, static_cast<int>(std::floor(std::max({a.y, b.y, c.y}))));
-  auto edge = [](const cv::Point2d& p, const cv::Point2d& q, double x, double y) {
-    return (q.x - p.x) * (y - p.y) - (q.y - p.y) * (x - p.x);
-  };
-  for (int y = y0; y <= y1; ++y) {
-    uint8_t* row = raster->ptr<uint8_t>(y);
-    for (int x = x0; x <= x1; ++x) {
-      if (s * edge(a, b, x, y) >= 0 && s * edge(b, c, x, y) >= 0 && s * edge(c, a, x, y) >= 0) {
-        row[x] = 255;
-      }
-    }
-  }
 }
 
 }  // namespace
@@ -129,26 +105,14 @@ Result<CaptureCheck> CheckSyntheticCapture(const fs::path& dir, const CaptureChe
       };
       // Vertices and the rasterised projection of every triangle.
       long in_view = 0, n_view = 0;
-      cv::Mat raster = cv::Mat::zeros(cam.height, cam.width, CV_8UC1);
-      std::vector<cv::Point2d> px(mesh.num_vertices());
-      std::vector<bool> ok(mesh.num_vertices());
       for (int v = 0; v < mesh.num_vertices(); ++v) {
         Eigen::Vector2d p;
-        ok[v] = cam.Project(mesh.V.row(v).transpose(), &p);
-        px[v] = cv::Point2d(p.x(), p.y());
-        if (!ok[v]) continue;
-        const bool in_image = cam.InImage(p);
-        if (!in_image) continue;
+        if (!cam.Project(mesh.V.row(v).transpose(), &p) || !cam.InImage(p)) continue;
         ++n_view;
         if (inside(mesh.V.row(v).transpose())) ++in_view;
       }
-      // Rasterise every triangle by testing pixel centres against its edge functions, the same
-      // sampling rule as a ray per pixel centre, but computed without the renderer.
-      for (int t = 0; t < mesh.num_faces(); ++t) {
-        const int a = mesh.F(t, 0), b = mesh.F(t, 1), c = mesh.F(t, 2);
-        if (!ok[a] || !ok[b] || !ok[c]) continue;
-        RasteriseTriangle(px[a], px[b], px[c], &raster);
-      }
+      // Independent of the renderer: the projected triangles, rasterised at pixel centres.
+      const cv::Mat raster = RasteriseSilhouette(cam, mesh);
       const double inter = cv::countNonZero(raster & mask);
       const double uni = cv::countNonZero(raster | mask);
       const double iou = uni > 0 ? inter / uni : 1.0;

@@ -1,0 +1,415 @@
+#include "recon/silhouette/silhouette.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include <opencv2/imgproc.hpp>
+#include <opencv2/video/background_segm.hpp>
+
+namespace mocap {
+namespace {
+
+std::string SizeString(const cv::Mat& m) {
+  return std::to_string(m.cols) + "x" + std::to_string(m.rows);
+}
+
+std::string TypeString(const cv::Mat& m) { return cv::typeToString(m.type()); }
+
+Status CheckColourImage(const cv::Mat& m, const std::string& what) {
+  if (m.empty()) return InvalidArgument(what + " is empty");
+  if (m.type() != CV_8UC3) {
+    return InvalidArgument(what + " has type " + TypeString(m) + ", expected CV_8UC3 (BGR)");
+  }
+  return Status::Ok();
+}
+
+cv::Mat Blurred(const cv::Mat& m, double sigma) {
+  if (sigma <= 0) return m;
+  cv::Mat out;
+  cv::GaussianBlur(m, out, cv::Size(0, 0), sigma, sigma, cv::BORDER_REPLICATE);
+  return out;
+}
+
+cv::Mat Ellipse(int radius) {
+  return cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * radius + 1, 2 * radius + 1));
+}
+
+// The frame divided by a gain (saturating), or the frame itself for a gain of 1.
+cv::Mat DivideGain(const cv::Mat& frame, double gain) {
+  if (gain == 1.0) return frame;
+  cv::Mat out;
+  frame.convertTo(out, -1, 1.0 / gain);
+  return out;
+}
+
+}  // namespace
+
+Status SilhouetteOptions::Validate() const {
+  if (!(blur_sigma >= 0 && blur_sigma <= 20)) {
+    return InvalidArgument("silhouette: blur_sigma must be in [0, 20] px");
+  }
+  if (!(chroma_threshold > 0 && chroma_threshold <= 442)) {
+    return InvalidArgument("silhouette: chroma_threshold must be in (0, 442] grey levels");
+  }
+  if (!(shadow_min_ratio >= 0 && shadow_min_ratio < 1)) {
+    return InvalidArgument("silhouette: shadow_min_ratio must be in [0, 1)");
+  }
+  if (!(highlight_max_ratio >= 1 && highlight_max_ratio <= 10)) {
+    return InvalidArgument("silhouette: highlight_max_ratio must be in [1, 10]");
+  }
+  if (!(highlight_threshold >= 0 && highlight_threshold <= 442)) {
+    return InvalidArgument("silhouette: highlight_threshold must be in [0, 442] grey levels");
+  }
+  if (!(max_gain_change > 0 && max_gain_change < 1)) {
+    return InvalidArgument("silhouette: max_gain_change must be in (0, 1)");
+  }
+  if (median_size < 0 || median_size > 15 || (median_size > 0 && median_size % 2 == 0)) {
+    return InvalidArgument("silhouette: median_size must be 0 or odd in [1, 15] px");
+  }
+  if (open_radius < 0 || open_radius > 50) {
+    return InvalidArgument("silhouette: open_radius must be in [0, 50] px");
+  }
+  if (close_radius < 0 || close_radius > 50) {
+    return InvalidArgument("silhouette: close_radius must be in [0, 50] px");
+  }
+  if (!(component_fraction > 0 && component_fraction <= 1)) {
+    return InvalidArgument("silhouette: component_fraction must be in (0, 1]");
+  }
+  if (min_component_area < 0) {
+    return InvalidArgument("silhouette: min_component_area must be >= 0 px");
+  }
+  if (!(max_hole_fraction >= 0 && max_hole_fraction <= 1)) {
+    return InvalidArgument("silhouette: max_hole_fraction must be in [0, 1]");
+  }
+  return Status::Ok();
+}
+
+double EstimateGain(const cv::Mat& image, const cv::Mat& plate) {
+  if (image.empty() || image.type() != CV_8UC3 || plate.type() != CV_8UC3 ||
+      image.size() != plate.size()) {
+    return 1.0;
+  }
+  // A histogram of the ratios in [0, 4) at a resolution of 1/1024: the median to that precision
+  // in one pass, without sorting a million values.
+  constexpr int kBins = 4096;
+  constexpr double kMaxRatio = 4.0;
+  std::vector<int> histogram(kBins, 0);
+  int count = 0;
+  for (int y = 0; y < image.rows; ++y) {
+    const cv::Vec3b* pi = image.ptr<cv::Vec3b>(y);
+    const cv::Vec3b* pp = plate.ptr<cv::Vec3b>(y);
+    for (int x = 0; x < image.cols; ++x) {
+      const cv::Vec3b& a = pi[x];
+      const cv::Vec3b& b = pp[x];
+      // Dark plate pixels give noisy ratios; saturated ones clip the gain.
+      const int sp = b[0] + b[1] + b[2];
+      if (sp < 30) continue;
+      if (std::max({a[0], a[1], a[2], b[0], b[1], b[2]}) >= 250) continue;
+      const double ratio = (a[0] + a[1] + a[2]) / static_cast<double>(sp);
+      const int bin = std::min(kBins - 1, static_cast<int>(ratio / kMaxRatio * kBins));
+      ++histogram[bin];
+      ++count;
+    }
+  }
+  if (count < 100) return 1.0;
+  const double half = 0.5 * count;
+  int cumulative = 0;
+  for (int bin = 0; bin < kBins; ++bin) {
+    if (cumulative + histogram[bin] >= half) {
+      const double within = (half - cumulative) / std::max(1, histogram[bin]);
+      return (bin + within) * kMaxRatio / kBins;
+    }
+    cumulative += histogram[bin];
+  }
+  return 1.0;
+}
+
+Result<cv::Mat> RawForegroundFromPlate(const cv::Mat& image, const cv::Mat& plate,
+                                       const SilhouetteOptions& options, double* gain_out) {
+  MOCAP_RETURN_IF_ERROR(options.Validate());
+  MOCAP_RETURN_IF_ERROR(CheckColourImage(image, "image"));
+  MOCAP_RETURN_IF_ERROR(CheckColourImage(plate, "plate"));
+  if (image.size() != plate.size()) {
+    return InvalidArgument("image size " + SizeString(image) + " does not match plate size " +
+                           SizeString(plate));
+  }
+  try {
+    const cv::Mat img = Blurred(image, options.blur_sigma);
+    const cv::Mat bg = Blurred(plate, options.blur_sigma);
+    double gain = 1.0;
+    if (options.compensate_gain) {
+      gain = EstimateGain(img, bg);
+      if (std::abs(gain - 1.0) > options.max_gain_change) {
+        return InvalidArgument("image brightness is " + std::to_string(gain) +
+                               " times the plate's, beyond the allowed change of " +
+                               std::to_string(options.max_gain_change) +
+                               ": is it the plate of this camera?");
+      }
+    }
+    if (gain_out != nullptr) *gain_out = gain;
+    const float inv_gain = static_cast<float>(1.0 / gain);
+    const float cd2_max = static_cast<float>(options.chroma_threshold * options.chroma_threshold);
+    const float lo = static_cast<float>(options.shadow_min_ratio);
+    const float hi = static_cast<float>(options.highlight_max_ratio);
+    const float bright_max = static_cast<float>(options.highlight_threshold);
+    cv::Mat raw(image.size(), CV_8UC1);
+    cv::parallel_for_(cv::Range(0, image.rows), [&](const cv::Range& rows) {
+      for (int y = rows.start; y < rows.end; ++y) {
+        const cv::Vec3b* pi = img.ptr<cv::Vec3b>(y);
+        const cv::Vec3b* pb = bg.ptr<cv::Vec3b>(y);
+        uint8_t* out = raw.ptr<uint8_t>(y);
+        for (int x = 0; x < image.cols; ++x) {
+          std::array<float, 3> c, p;
+          float cp = 0, pp = 0;
+          for (int ch = 0; ch < 3; ++ch) {
+            c[ch] = pi[x][ch] * inv_gain;
+            // A black plate pixel has no chromaticity; one grey level keeps alpha defined.
+            p[ch] = std::max(1.0f, static_cast<float>(pb[x][ch]));
+            cp += c[ch] * p[ch];
+            pp += p[ch] * p[ch];
+          }
+          // Brightness distortion: the scale of the plate colour closest to the pixel's.
+          const float alpha = cp / pp;
+          // Chromatic distortion: the distance of the pixel's colour from alpha times the plate.
+          float cd2 = 0;
+          for (int ch = 0; ch < 3; ++ch) {
+            const float d = c[ch] - alpha * p[ch];
+            cd2 += d * d;
+          }
+          const bool chromatic = cd2 > cd2_max;
+          const bool too_dark = alpha < lo;
+          const bool too_bright = alpha > hi && (alpha - 1.0f) * std::sqrt(pp) > bright_max;
+          out[x] = chromatic || too_dark || too_bright ? 255 : 0;
+        }
+      }
+    });
+    return raw;
+  } catch (const cv::Exception& e) {
+    return Internal(std::string("silhouette: OpenCV: ") + e.what());
+  }
+}
+
+Result<cv::Mat> SilhouetteFromPlate(const cv::Mat& image, const cv::Mat& plate,
+                                    const SilhouetteOptions& options) {
+  MOCAP_ASSIGN_OR_RETURN(cv::Mat raw, RawForegroundFromPlate(image, plate, options));
+  try {
+    return CleanMask(raw, options);
+  } catch (const cv::Exception& e) {
+    return Internal(std::string("silhouette: OpenCV: ") + e.what());
+  }
+}
+
+cv::Mat CleanMask(const cv::Mat& raw, const SilhouetteOptions& options) {
+  if (raw.empty() || !options.Validate().ok()) return cv::Mat();
+  if (raw.channels() != 1 && raw.channels() != 3 && raw.channels() != 4) return cv::Mat();
+  cv::Mat mask;
+  if (raw.channels() != 1) {
+    cv::Mat grey;
+    cv::cvtColor(raw, grey, raw.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
+    mask = grey > 0;
+  } else {
+    mask = raw > 0;
+  }
+  if (options.median_size > 0) cv::medianBlur(mask, mask, options.median_size);
+  if (options.open_radius > 0) {
+    cv::morphologyEx(mask, mask, cv::MORPH_OPEN, Ellipse(options.open_radius));
+  }
+  if (options.close_radius > 0) {
+    // Pad so that the closing does not glue the mask to the image border.
+    const int r = options.close_radius;
+    cv::Mat padded;
+    cv::copyMakeBorder(mask, padded, r, r, r, r, cv::BORDER_CONSTANT, cv::Scalar(0));
+    cv::morphologyEx(padded, padded, cv::MORPH_CLOSE, Ellipse(r));
+    mask = padded(cv::Rect(r, r, mask.cols, mask.rows)).clone();
+  }
+
+  // Connected components: keep those within component_fraction of the largest.
+  cv::Mat labels, stats, centroids;
+  const int n = cv::connectedComponentsWithStats(mask, labels, stats, centroids, 8, CV_32S);
+  int largest = 0;
+  for (int i = 1; i < n; ++i) largest = std::max(largest, stats.at<int>(i, cv::CC_STAT_AREA));
+  const double keep_area = std::max(static_cast<double>(options.min_component_area),
+                                    options.component_fraction * largest);
+  std::vector<uint8_t> keep(n, 0);
+  int kept_area = 0;
+  for (int i = 1; i < n; ++i) {
+    const int area = stats.at<int>(i, cv::CC_STAT_AREA);
+    if (area >= keep_area) {
+      keep[i] = 255;
+      kept_area += area;
+    }
+  }
+  cv::Mat out(mask.size(), CV_8UC1);
+  for (int y = 0; y < out.rows; ++y) {
+    const int* l = labels.ptr<int>(y);
+    uint8_t* o = out.ptr<uint8_t>(y);
+    for (int x = 0; x < out.cols; ++x) o[x] = keep[l[x]];
+  }
+
+  // Holes: background components (4-connected, the dual of 8-connected foreground) that do not
+  // touch the border, i.e. what a flood fill from the border does not reach.
+  if (options.fill_holes && kept_area > 0) {
+    const cv::Mat background = out == 0;
+    const int nb =
+        cv::connectedComponentsWithStats(background, labels, stats, centroids, 4, CV_32S);
+    const double max_hole = options.max_hole_fraction * kept_area;
+    std::vector<uint8_t> fill(nb, 0);
+    bool any = false;
+    for (int i = 1; i < nb; ++i) {
+      const int left = stats.at<int>(i, cv::CC_STAT_LEFT), top = stats.at<int>(i, cv::CC_STAT_TOP);
+      const int w = stats.at<int>(i, cv::CC_STAT_WIDTH), h = stats.at<int>(i, cv::CC_STAT_HEIGHT);
+      const bool touches_border =
+          left == 0 || top == 0 || left + w == out.cols || top + h == out.rows;
+      if (!touches_border && stats.at<int>(i, cv::CC_STAT_AREA) <= max_hole) {
+        fill[i] = 255;
+        any = true;
+      }
+    }
+    if (any) {
+      for (int y = 0; y < out.rows; ++y) {
+        const int* l = labels.ptr<int>(y);
+        uint8_t* o = out.ptr<uint8_t>(y);
+        for (int x = 0; x < out.cols; ++x) o[x] |= fill[l[x]];
+      }
+    }
+  }
+  return out;
+}
+
+double MaskIoU(const cv::Mat& a, const cv::Mat& b) {
+  if (a.size() != b.size()) return 0.0;
+  if (a.empty()) return 1.0;
+  const cv::Mat ia = a > 0, ib = b > 0;
+  const double inter = cv::countNonZero(ia & ib);
+  const double uni = cv::countNonZero(ia | ib);
+  return uni == 0 ? 1.0 : inter / uni;
+}
+
+// ----------------------------------------------------------------------------------------------
+
+Status BackgroundModelOptions::Validate() const {
+  if (history < 1 || history > 100000) {
+    return InvalidArgument("background model: history must be in [1, 100000] frames");
+  }
+  if (!(mog2_var_threshold > 0)) {
+    return InvalidArgument("background model: mog2_var_threshold must be > 0");
+  }
+  if (!(mog2_background_ratio > 0 && mog2_background_ratio <= 1)) {
+    return InvalidArgument("background model: mog2_background_ratio must be in (0, 1]");
+  }
+  if (!(knn_dist2_threshold > 0)) {
+    return InvalidArgument("background model: knn_dist2_threshold must be > 0");
+  }
+  if (!(shadow_threshold > 0 && shadow_threshold < 1)) {
+    return InvalidArgument("background model: shadow_threshold must be in (0, 1)");
+  }
+  return clean.Validate().WithContext("background model");
+}
+
+struct BackgroundModel::Impl {
+  BackgroundModelOptions options;
+  cv::Ptr<cv::BackgroundSubtractor> subtractor;
+  cv::Mat reference;  // the first learned frame, blurred: the gain reference
+  int frames = 0;
+
+  // The frame blurred and brought to the reference's gain.
+  cv::Mat Normalised(const cv::Mat& frame, const cv::Mat& gain_reference) const {
+    cv::Mat f = Blurred(frame, options.clean.blur_sigma);
+    if (options.compensate_gain && !gain_reference.empty()) {
+      f = DivideGain(f, EstimateGain(f, gain_reference));
+    }
+    return f;
+  }
+
+  Status Check(const cv::Mat& frame) const {
+    MOCAP_RETURN_IF_ERROR(CheckColourImage(frame, "frame"));
+    if (!reference.empty() && frame.size() != reference.size()) {
+      return InvalidArgument("frame size " + SizeString(frame) +
+                             " does not match the model's size " + SizeString(reference));
+    }
+    return Status::Ok();
+  }
+};
+
+BackgroundModel::BackgroundModel(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+BackgroundModel::~BackgroundModel() = default;
+
+Result<std::unique_ptr<BackgroundModel>> BackgroundModel::Create(
+    const BackgroundModelOptions& options) {
+  MOCAP_RETURN_IF_ERROR(options.Validate());
+  auto impl = std::make_unique<Impl>();
+  impl->options = options;
+  try {
+    if (options.method == BackgroundModelOptions::Method::kMog2) {
+      auto mog2 = cv::createBackgroundSubtractorMOG2(options.history, options.mog2_var_threshold,
+                                                     options.detect_shadows);
+      mog2->setShadowThreshold(options.shadow_threshold);
+      mog2->setBackgroundRatio(options.mog2_background_ratio);
+      impl->subtractor = mog2;
+    } else {
+      auto knn = cv::createBackgroundSubtractorKNN(options.history, options.knn_dist2_threshold,
+                                                   options.detect_shadows);
+      knn->setShadowThreshold(options.shadow_threshold);
+      impl->subtractor = knn;
+    }
+  } catch (const cv::Exception& e) {
+    return Internal(std::string("background model: OpenCV: ") + e.what());
+  }
+  return std::unique_ptr<BackgroundModel>(new BackgroundModel(std::move(impl)));
+}
+
+Status BackgroundModel::Learn(const cv::Mat& frame) {
+  MOCAP_RETURN_IF_ERROR(impl_->Check(frame).WithContext("background model"));
+  try {
+    if (impl_->reference.empty())
+      impl_->reference = Blurred(frame, impl_->options.clean.blur_sigma);
+    const cv::Mat f = impl_->Normalised(frame, impl_->reference);
+    cv::Mat fg;
+    impl_->subtractor->apply(f, fg, -1);  // learning rate 1 / min(frames, history)
+    ++impl_->frames;
+  } catch (const cv::Exception& e) {
+    return Internal(std::string("background model: OpenCV: ") + e.what());
+  }
+  return Status::Ok();
+}
+
+Result<cv::Mat> BackgroundModel::Mask(const cv::Mat& frame) {
+  if (impl_->frames == 0) {
+    return FailedPrecondition("background model: no frames learned before asking for a mask");
+  }
+  MOCAP_RETURN_IF_ERROR(impl_->Check(frame).WithContext("background model"));
+  try {
+    cv::Mat background;
+    impl_->subtractor->getBackgroundImage(background);
+    if (background.type() != CV_8UC3) {
+      return Internal("background model: the model gives no colour background image");
+    }
+    // The gain against the learned background, which holds no person, rather than against the
+    // first frame, which does.
+    const cv::Mat f = impl_->Normalised(frame, background);
+    cv::Mat fg;
+    impl_->subtractor->apply(f, fg, 0.0);  // rate 0: the model is not changed
+    // 255 = foreground, 127 = shadow, 0 = background.
+    return CleanMask(fg > 200, impl_->options.clean);
+  } catch (const cv::Exception& e) {
+    return Internal(std::string("background model: OpenCV: ") + e.what());
+  }
+}
+
+Result<cv::Mat> BackgroundModel::BackgroundImage() const {
+  if (impl_->frames == 0) return FailedPrecondition("background model: no frames learned");
+  try {
+    cv::Mat background;
+    impl_->subtractor->getBackgroundImage(background);
+    return background;
+  } catch (const cv::Exception& e) {
+    return Internal(std::string("background model: OpenCV: ") + e.what());
+  }
+}
+
+int BackgroundModel::frames_learned() const { return impl_->frames; }
+
+}  // namespace mocap

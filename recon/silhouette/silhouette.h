@@ -1,0 +1,132 @@
+// Silhouettes (survey §2.1): the person separated from a static background by differencing
+// against a clean plate, or against a background model learned from the capture itself, then
+// cleaned by smoothing, opening and closing, connected components and hole filling into one
+// binary mask per view.
+//
+// Differencing separates chromaticity from brightness, after Horprasert et al.'s brightness and
+// chromaticity distortion: the pixel's colour I is compared with the line through the plate's
+// colour P; alpha = I.P / P.P is the brightness distortion and |I - alpha P| the chromatic one.
+// A pixel near that line with alpha in [shadow_min_ratio, 1] is background: a shadow darkens
+// every channel by a similar factor and is not the person. A global change of the light is not
+// either: its gain is estimated robustly (the median brightness ratio of the frame to the plate)
+// and divided out first.
+#pragma once
+
+#include <memory>
+
+#include <opencv2/core.hpp>
+
+#include "model/status.h"
+
+namespace mocap {
+
+struct SilhouetteOptions {
+  // Differencing against a plate. Distances are in grey levels of the 8-bit image, so that they
+  // compare with the sensor noise: with additive noise of sigma per channel, the chromatic
+  // distortion of a background pixel exceeds 4 sigma with probability exp(-8) = 0.03%.
+  double blur_sigma = 0.0;         // Gaussian pre-blur of image and plate (px), 0 = none; default 0
+  double chroma_threshold = 10.0;  // chromatic distortion |I - alpha P| (the distance of the
+                                   // pixel's colour from the line through the plate's colour,
+                                   // grey levels) above which a pixel is foreground, default 10
+                                   // (3.3 sigma of noise 3: 0.4% speckle, removed by the
+                                   // component filter)
+  double shadow_min_ratio = 0.5;   // brightness distortion alpha = I.P / P.P below which a pixel
+                                   // is foreground, not shadow (dimensionless), default 0.5:
+                                   // shadows down to half the plate's brightness; dark clothes
+                                   // over a light floor are darker than that
+  double highlight_max_ratio = 1.05;  // alpha above which a pixel may be foreground, default 1.05
+  double highlight_threshold = 12.0;  // ... if also (alpha - 1) |P| exceeds this (grey levels):
+                                      // the background never gets brighter than the gain, 12
+  bool compensate_gain = true;   // estimate and divide out a global gain of image vs plate, true
+  double max_gain_change = 0.5;  // |gain - 1| allowed before the estimate is an error, default 0.5
+
+  // Post-processing (CleanMask), shared by the plate and the learned-model paths. The smoothing
+  // and morphology default to off: on subjects 80-100 px tall (320 px views) every one of them
+  // measured worse than the component filter alone, since a radius of one pixel already closes
+  // the gaps between the legs and erases forearms two pixels wide. Larger views may want them.
+  int median_size = 0;   // side of the median filter that removes speckle (px, odd), 0 = none; 0
+  int open_radius = 0;   // radius of the elliptic opening that removes speckle (px), 0 = none; 0
+  int close_radius = 0;  // radius of the elliptic closing that bridges cracks (px), 0 = none; 0
+  double component_fraction = 0.05;  // keep components with area >= this fraction of the largest
+                                     // (dimensionless, in (0, 1]; 1 = the largest only); low
+                                     // enough to keep a hand cut off at the wrist, 0.05
+  int min_component_area = 20;      // components smaller than this are dropped in any case (px), 20
+  bool fill_holes = true;           // fill background regions not connected to the border, true
+  double max_hole_fraction = 0.05;  // fill only holes up to this fraction of the mask's area,
+                                    // leaving true gaps such as an arm on the hip; 1 = all; 0.05
+
+  Status Validate() const;
+};
+
+// The gain g of `image` relative to `plate` (both CV_8UC3 of one size): the median over pixels of
+// (B+G+R of image) / (B+G+R of plate), skipping dark and saturated pixels. A subject covering
+// less than half the usable pixels does not move the median. Returns 1 when fewer than 100 pixels
+// are usable.
+double EstimateGain(const cv::Mat& image, const cv::Mat& plate);
+
+// The silhouette of `image` (CV_8UC3) against the clean plate of the same camera (CV_8UC3, same
+// size): CV_8UC1, 255 = person, 0 = background. Errors name both sizes or types on mismatch.
+Result<cv::Mat> SilhouetteFromPlate(const cv::Mat& image, const cv::Mat& plate,
+                                    const SilhouetteOptions& options);
+
+// The raw per-pixel foreground decision (before CleanMask) of SilhouetteFromPlate; `gain` gets
+// the gain that was divided out (1 without compensation) when not null.
+Result<cv::Mat> RawForegroundFromPlate(const cv::Mat& image, const cv::Mat& plate,
+                                       const SilhouetteOptions& options, double* gain = nullptr);
+
+// Cleans a raw mask (CV_8UC1, >0 = foreground; colour masks are converted): median, opening,
+// closing, connected components, holes. Returns a CV_8UC1 0/255 mask of the same size; an empty
+// Mat for empty input or options that do not validate.
+cv::Mat CleanMask(const cv::Mat& raw, const SilhouetteOptions& options);
+
+// Intersection over union of two masks (>0 = inside) of one size; 1 when both are empty, 0 when
+// the sizes differ.
+double MaskIoU(const cv::Mat& a, const cv::Mat& b);
+
+struct BackgroundModelOptions {
+  enum class Method { kMog2, kKnn };
+  Method method = Method::kMog2;  // OpenCV's Gaussian mixture (MOG2) or KNN model, default MOG2
+  int history = 200;  // frames the model remembers (frames); best set to the number of frames
+                      // that will be learned; default 200
+  double mog2_var_threshold = 16.0;  // MOG2 varThreshold (squared Mahalanobis distance), 16
+  // MOG2 backgroundRatio: the weight share the background components must reach. A person who
+  // covers a pixel in a fraction f of the learned frames stays foreground there while
+  // 1 - f >= this; OpenCV's 0.9 absorbs a person seen at a pixel in 10% of the frames. 0.5.
+  double mog2_background_ratio = 0.5;
+  // KNN dist2Threshold (grey levels^2): two samples of noise sigma 3 per channel are at a squared
+  // distance of 54 on average; OpenCV's 400 misses people close to the background. Default 64.
+  double knn_dist2_threshold = 64.0;
+  bool detect_shadows = true;     // let the model mark shadows, which become background, true
+  double shadow_threshold = 0.4;  // darkest brightness ratio counted as shadow (the model's
+                                  // shadow threshold tau), default 0.4
+  bool compensate_gain = true;    // divide each frame by its gain against the first learned frame
+                                  // (masks: against the learned background), so that lighting
+                                  // drift is neither learned nor detected, true
+  SilhouetteOptions clean;        // pre-blur and post-processing (CleanMask) of the masks
+
+  Status Validate() const;
+};
+
+// A background model of one camera, for captures without clean plates: fed frames of that camera
+// (e.g. a subsample over the whole capture, so that a moving person is seldom at any pixel), it
+// then gives masks of any frame.
+class BackgroundModel {
+ public:
+  static Result<std::unique_ptr<BackgroundModel>> Create(const BackgroundModelOptions& options);
+  ~BackgroundModel();
+
+  // Updates the model with one frame (CV_8UC3; every frame the size of the first).
+  Status Learn(const cv::Mat& frame);
+  // The silhouette of `frame` (CV_8UC3) without updating the model: CV_8UC1 0/255, cleaned.
+  Result<cv::Mat> Mask(const cv::Mat& frame);
+  // The model's background image (CV_8UC3), at the gain of the first learned frame.
+  Result<cv::Mat> BackgroundImage() const;
+  int frames_learned() const;
+
+ private:
+  struct Impl;
+  explicit BackgroundModel(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mocap

@@ -1,0 +1,28 @@
+// Command-line flags shared by the commands that read a capture folder.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "model/status.h"
+#include "recon/capture/capture.h"
+
+namespace CLI {
+class App;
+}
+
+namespace mocap::cli {
+
+struct CaptureFlags {
+  std::string capture_dir;
+  std::string frames;                // "A:B" (end exclusive), "A:", ":B", "A:B:STEP"
+  std::vector<std::string> cameras;  // subset, default all
+};
+
+// Registers CAPTURE, --frames and --cameras on a subcommand.
+void AddCaptureFlags(CLI::App* cmd, CaptureFlags* flags);
+
+// Turns the flags into capture options ("--frames 10:20:2" -> first 10, end 20, step 2).
+Result<CaptureOptions> ToCaptureOptions(const CaptureFlags& flags);
+
+}  // namespace mocap::cli
