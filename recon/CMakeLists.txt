@@ -9,6 +9,7 @@ mocap_add_library(mocap_recon
     camera/calibration_import.cc
     # raycast/: Embree ray casting and closest points
     raycast/ray_caster.cc
+    raycast/mesh_raster.cc
     # synth/: synthetic captures with known truth
     synth/procedural_motion.cc
     synth/renderer.cc
@@ -17,6 +18,12 @@ mocap_add_library(mocap_recon
     synth/synth_capture.cc
     # capture/: capture folders, checked on opening and read frame by frame
     capture/capture.cc
+    # hull/: the visual hull, carved coarse to fine from the masks, and its surface
+    hull/visual_hull.cc
+    hull/hull_stage.cc
+    # silhouette/: background differencing, learned background models, mask cleaning
+    silhouette/silhouette.cc
+    silhouette/silhouette_stage.cc
   PUBLIC_DEPS
     mocap_model
     mocap::opencv

@@ -30,8 +30,10 @@ mocap_add_test(recon_renderer_test SOURCES recon/renderer_test.cc DEPS mocap_rec
 mocap_add_test(recon_synth_capture_test SOURCES recon/synth_capture_test.cc DEPS mocap_recon nlohmann_json::nlohmann_json)
 mocap_add_test(recon_procedural_motion_test SOURCES recon/procedural_motion_test.cc DEPS mocap_recon)
 mocap_add_test(recon_capture_test SOURCES recon/capture_test.cc DEPS mocap_recon)
+mocap_add_test(recon_silhouette_test SOURCES recon/silhouette_test.cc DEPS mocap_recon)
 
 add_test(NAME cli_test
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:mocap>
           ${CMAKE_BINARY_DIR}/tests/scratch/cli)
 set_tests_properties(cli_test PROPERTIES TIMEOUT 300)
+mocap_add_test(recon_visual_hull_test SOURCES recon/visual_hull_test.cc DEPS mocap_recon)

@@ -4,6 +4,9 @@ mocap_add_executable(mocap
     mocap/main.cc
     mocap/synth_command.cc
     mocap/calib_command.cc
+    mocap/capture_flags.cc
+    mocap/silhouettes_command.cc
+    mocap/hull_command.cc
     mocap/terminal_progress.cc
   DEPS
     mocap_recon
@@ -19,4 +22,8 @@ if(MOCAP_BUILD_BENCHMARKS)
     SOURCES benchmarks/synth_benchmark.cc
     DEPS mocap_recon benchmark::benchmark)
   target_include_directories(synth_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
+  mocap_add_executable(hull_benchmark
+    SOURCES benchmarks/hull_benchmark.cc
+    DEPS mocap_recon benchmark::benchmark)
+  target_include_directories(hull_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
 endif()

@@ -18,5 +18,7 @@ struct Context {
 void AddSynthCommand(CLI::App& app, Context& context);
 void AddDemoCommand(CLI::App& app, Context& context);
 void AddConvertCalibCommand(CLI::App& app, Context& context);
+void AddSilhouettesCommand(CLI::App& app, Context& context);
+void AddHullCommand(CLI::App& app, Context& context);
 
 }  // namespace mocap::cli

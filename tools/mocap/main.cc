@@ -28,6 +28,8 @@ int main(int argc, char** argv) {
   mocap::cli::AddSynthCommand(app, context);
   mocap::cli::AddDemoCommand(app, context);
   mocap::cli::AddConvertCalibCommand(app, context);
+  mocap::cli::AddSilhouettesCommand(app, context);
+  mocap::cli::AddHullCommand(app, context);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

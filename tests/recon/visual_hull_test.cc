@@ -1,0 +1,336 @@
+#include "recon/hull/visual_hull.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <memory>
+
+#include <opencv2/imgproc.hpp>
+
+#include "model/body_template.h"
+#include "model/mesh_cgal.h"
+#include "recon/camera/rig.h"
+#include "recon/raycast/ray_caster.h"
+#include "recon/synth/procedural_motion.h"
+#include "recon/synth/renderer.h"
+
+namespace mocap {
+namespace {
+
+// The voxel size of these tests: 1 cm. At 512 x 512 with the default field of view (focal
+// 215 px) a pixel covers about 1.4 cm at the rig's 3 m radius, so the images, not the lattice,
+// limit the accuracy, while the hull and the dense reference carving of the 2 m x 2 m x 2.2 m
+// volume (8.8 million points) still run in a few seconds on two cores. The full 5 mm lattice
+// runs in tools/benchmarks/hull_benchmark.cc.
+constexpr double kVoxel = 0.01;
+
+// 8 cameras of 512 x 512 around the template body, posed mid-stride with the arms raised.
+struct Scene {
+  std::vector<Camera> cameras;
+  TriMesh truth;  // the posed body
+  std::vector<cv::Mat> masks;
+};
+
+const Scene& GetScene() {
+  static const Scene* scene = [] {
+    auto* s = new Scene;
+    auto body = MakeTemplateBody();
+    if (!body.ok()) {
+      ADD_FAILURE() << body.status().ToString();
+      return s;
+    }
+    RingRigOptions ro;
+    ro.width = ro.height = 512;
+    ro.focal_length_px = 430.0 * 512 / 1024;  // the default field of view
+    s->cameras = MakeRingRig(ro);
+    ProceduralMotionOptions po;
+    po.num_frames = 40;
+    po.circle_radius = 0.3;  // stays well inside the 2 m x 2 m test volume
+    auto poses = MakeProceduralMotion(body->skeleton, po);
+    if (!poses.ok()) {
+      ADD_FAILURE() << poses.status().ToString();
+      return s;
+    }
+    s->truth = body->rest_mesh;
+    s->truth.V = body->PosedVertices((*poses)[35]);  // arms near the top of the gesture
+    auto renderer =
+        SceneRenderer::Create(s->cameras, body->rest_mesh, body->part_labels, RenderOptions());
+    if (!renderer.ok()) {
+      ADD_FAILURE() << renderer.status().ToString();
+      return s;
+    }
+    std::vector<RenderedView> views;
+    const Status st = (*renderer)->Render(s->truth.V, 1.0, &views);
+    if (!st.ok()) ADD_FAILURE() << st.ToString();
+    for (const RenderedView& v : views) s->masks.push_back(v.mask);
+    return s;
+  }();
+  return *scene;
+}
+
+VisualHullOptions TestOptions() {
+  VisualHullOptions o;
+  o.working_volume = Eigen::AlignedBox3d(Vec3(-1, -1, 0), Vec3(1, 1, 2.2));
+  o.voxel_size = kVoxel;
+  o.top_block_cells = 16;
+  return o;
+}
+
+// Inside test by ray parity: hits along a fixed oblique ray, counted one surface at a time.
+bool InsideByParity(const RayCaster& rc, const Vec3& p) {
+  Ray ray;
+  ray.origin = p.cast<float>();
+  ray.direction = Eigen::Vector3f(0.31f, 0.47f, 0.83f).normalized();
+  int hits = 0;
+  for (int guard = 0; guard < 1000; ++guard) {
+    const RayHit h = rc.Intersect1(ray);
+    if (!h.hit()) break;
+    ++hits;
+    ray.tnear = h.t + 1e-5f;
+  }
+  return hits % 2 == 1;
+}
+
+// Share of the truth's vertices inside the hull or within one cell of its surface.
+double ContainedFraction(const TriMesh& hull, const TriMesh& truth) {
+  auto rc = RayCaster::Create(hull);
+  if (!rc.ok()) {
+    ADD_FAILURE() << rc.status().ToString();
+    return 0;
+  }
+  int inside = 0;
+  for (int i = 0; i < truth.num_vertices(); ++i) {
+    const Vec3 p = truth.V.row(i).transpose();
+    if ((*rc)->Closest(p, kVoxel).face >= 0 || InsideByParity(**rc, p)) ++inside;
+  }
+  return static_cast<double>(inside) / truth.num_vertices();
+}
+
+// Intersection over union of the hull's rendered silhouette with each reference mask.
+std::vector<double> ReprojectionIoU(const TriMesh& hull, const std::vector<Camera>& cameras,
+                                    const std::vector<cv::Mat>& reference) {
+  auto renderer = SceneRenderer::Create(cameras, hull, {}, RenderOptions());
+  if (!renderer.ok()) {
+    ADD_FAILURE() << renderer.status().ToString();
+    return {};
+  }
+  std::vector<RenderedView> views;
+  const Status st = (*renderer)->Render(hull.V, 1.0, &views);
+  if (!st.ok()) ADD_FAILURE() << st.ToString();
+  std::vector<double> iou;
+  for (size_t c = 0; c < views.size(); ++c) {
+    const cv::Mat a = views[c].mask > 0, b = reference[c] > 0;
+    const double inter = cv::countNonZero(a & b), uni = cv::countNonZero(a | b);
+    iou.push_back(uni > 0 ? inter / uni : 0);
+  }
+  return iou;
+}
+
+void ExpectCleanSurface(const TriMesh& mesh) {
+  ASSERT_GT(mesh.num_faces(), 0);
+  EXPECT_TRUE(IsClosed(mesh));
+  EXPECT_TRUE(IsTwoManifold(mesh));
+  EXPECT_TRUE(IsOutwardOriented(mesh));
+}
+
+TEST(VisualHull, ContainsTheTruthAndReprojectsOntoTheMasks) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.masks.size(), 8u);
+  auto hull = ComputeVisualHull(s.cameras, s.masks, TestOptions());
+  ASSERT_TRUE(hull.ok()) << hull.status().ToString();
+  ExpectCleanSurface(hull->mesh);
+  // The hull of 8 views is a loose outer bound of the body: more volume, never much less.
+  const double truth_volume = SignedVolume(s.truth);
+  EXPECT_GT(hull->volume, truth_volume);
+  EXPECT_LT(hull->volume, 2.0 * truth_volume);
+  EXPECT_NEAR(hull->area, SurfaceArea(hull->mesh), 1e-12);
+  // Requirement: >= 99.5% of the truth inside (the lattice may shave up to a cell off the hull).
+  const double contained = ContainedFraction(hull->mesh, s.truth);
+  EXPECT_GE(contained, 0.995);
+  // Requirement: the hull's silhouettes agree with the masks, IoU >= 0.98 in every view.
+  const std::vector<double> iou = ReprojectionIoU(hull->mesh, s.cameras, s.masks);
+  ASSERT_EQ(iou.size(), 8u);
+  for (size_t c = 0; c < iou.size(); ++c) EXPECT_GE(iou[c], 0.98) << "camera " << c;
+  // Work grows with the surface: far fewer tests than lattice points.
+  int64_t tested = 0;
+  for (int64_t n : hull->cells_tested) tested += n;
+  const int64_t points = static_cast<int64_t>(hull->dims[0]) * hull->dims[1] * hull->dims[2];
+  EXPECT_LT(tested, points / 10);
+  RecordProperty("contained", std::to_string(contained));
+  std::printf(
+      "hull at %.3f m: contained %.4f, IoU min %.4f, volume %.4f m^3 (truth %.4f), "
+      "%lld occupied, %lld tests for %lld points, carve %.1f ms, total %.1f ms\n",
+      kVoxel, contained, *std::min_element(iou.begin(), iou.end()), hull->volume, truth_volume,
+      static_cast<long long>(hull->occupied_cells), static_cast<long long>(tested),
+      static_cast<long long>(points), 1e3 * hull->timings.carve, 1e3 * hull->timings.total);
+}
+
+TEST(VisualHull, HierarchyOccupiesExactlyTheDenseCarving) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.masks.size(), 8u);
+  for (int tolerance : {0, 1}) {
+    VisualHullOptions o = TestOptions();
+    o.tolerance = tolerance;
+    o.reject_outlier_views = false;    // plain voting, as DenseCarve does
+    o.surface.target_edge_length = 0;  // only the carving matters here
+    auto hull = ComputeVisualHull(s.cameras, s.masks, o);
+    auto dense = DenseCarve(s.cameras, s.masks, o);
+    ASSERT_TRUE(hull.ok()) << hull.status().ToString();
+    ASSERT_TRUE(dense.ok()) << dense.status().ToString();
+    EXPECT_EQ(hull->dims, dense->dims);
+    // The footprint bounds are conservative, so both decide every lattice point alike.
+    EXPECT_EQ(hull->occupied_cells, dense->occupied_cells) << "tolerance " << tolerance;
+    EXPECT_GT(dense->occupied_cells, 10000);
+    int64_t n = 0;
+    for (uint8_t v : dense->occupied) n += v;
+    EXPECT_EQ(n, dense->occupied_cells);
+    // Deterministic whatever the threads do: a second run gives the same surface, bit for bit.
+    auto again = ComputeVisualHull(s.cameras, s.masks, o);
+    ASSERT_TRUE(again.ok());
+    EXPECT_TRUE(again->mesh.V == hull->mesh.V);
+    EXPECT_TRUE(again->mesh.F == hull->mesh.F);
+  }
+}
+
+TEST(VisualHull, ToleranceOneSurvivesAViewWithAnErasedLimb) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.masks.size(), 8u);
+  const VisualHullOptions clean_options = TestOptions();
+  auto clean = ComputeVisualHull(s.cameras, s.masks, clean_options);
+  ASSERT_TRUE(clean.ok()) << clean.status().ToString();
+  const double clean_contained = ContainedFraction(clean->mesh, s.truth);
+  const std::vector<double> clean_iou = ReprojectionIoU(clean->mesh, s.cameras, s.masks);
+
+  // Camera 0 loses the lower 40% of the figure (the legs).
+  std::vector<cv::Mat> corrupted = s.masks;
+  corrupted[0] = s.masks[0].clone();
+  const cv::Rect box = cv::boundingRect(corrupted[0]);
+  ASSERT_GT(box.height, 50);
+  const int cut = box.y + static_cast<int>(0.6 * box.height);
+  corrupted[0](cv::Rect(0, cut, corrupted[0].cols, corrupted[0].rows - cut)).setTo(0);
+
+  // The strict intersection loses the legs: the corruption is real.
+  auto strict = ComputeVisualHull(s.cameras, corrupted, clean_options);
+  ASSERT_TRUE(strict.ok()) << strict.status().ToString();
+  EXPECT_LT(ContainedFraction(strict->mesh, s.truth), 0.9);
+
+  VisualHullOptions tolerant_options = clean_options;
+  tolerant_options.tolerance = 1;
+  auto tolerant = ComputeVisualHull(s.cameras, corrupted, tolerant_options);
+  ASSERT_TRUE(tolerant.ok()) << tolerant.status().ToString();
+  ExpectCleanSurface(tolerant->mesh);
+  EXPECT_EQ(tolerant->rejected_views, std::vector<int>{0});
+  // Requirement: the clean figures hold within 1% (absolute) with k = 1, against the true masks,
+  // in the 7 views kept. The dropped view is left out of the IoU: there the hull is the
+  // intersection of the other 7 cones, looser than its own silhouette by construction (0.94).
+  const double contained = ContainedFraction(tolerant->mesh, s.truth);
+  EXPECT_GE(contained, clean_contained - 0.01);
+  EXPECT_GE(contained, 0.995 - 0.01);
+  const std::vector<double> iou = ReprojectionIoU(tolerant->mesh, s.cameras, s.masks);
+  ASSERT_EQ(iou.size(), 8u);
+  for (size_t c = 1; c < iou.size(); ++c) {
+    EXPECT_GE(iou[c], clean_iou[c] - 0.01) << "camera " << c;
+    EXPECT_GE(iou[c], 0.98 - 0.01) << "camera " << c;
+  }
+  // Plain voting (no view dropped) keeps the truth too, but its hull is looser in every view.
+  VisualHullOptions voting_options = tolerant_options;
+  voting_options.reject_outlier_views = false;
+  voting_options.surface.target_edge_length = 0;  // the raw surface is enough for these checks
+  auto voting = ComputeVisualHull(s.cameras, corrupted, voting_options);
+  ASSERT_TRUE(voting.ok()) << voting.status().ToString();
+  EXPECT_TRUE(voting->rejected_views.empty());
+  EXPECT_GE(ContainedFraction(voting->mesh, s.truth), 0.995 - 0.01);
+  EXPECT_GT(voting->volume, tolerant->volume);
+  // A clean capture loses no view to the rejection.
+  VisualHullOptions raw_tolerant_options = tolerant_options;
+  raw_tolerant_options.surface.target_edge_length = 0;
+  auto clean_tolerant = ComputeVisualHull(s.cameras, s.masks, raw_tolerant_options);
+  ASSERT_TRUE(clean_tolerant.ok()) << clean_tolerant.status().ToString();
+  EXPECT_TRUE(clean_tolerant->rejected_views.empty());
+  const std::vector<double> kept_iou(iou.begin() + 1, iou.end());
+  std::printf(
+      "k = 1 with camera 0 corrupted: contained %.4f (clean %.4f), IoU min over kept %.4f "
+      "(clean %.4f)\n",
+      contained, clean_contained, *std::min_element(kept_iou.begin(), kept_iou.end()),
+      *std::min_element(clean_iou.begin(), clean_iou.end()));
+}
+
+TEST(VisualHull, EmptyMasksGiveAnEmptyHull) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.masks.size(), 8u);
+  std::vector<cv::Mat> empty;
+  for (const cv::Mat& m : s.masks) empty.push_back(cv::Mat::zeros(m.size(), CV_8UC1));
+  auto hull = ComputeVisualHull(s.cameras, empty, TestOptions());
+  ASSERT_TRUE(hull.ok()) << hull.status().ToString();
+  EXPECT_EQ(hull->occupied_cells, 0);
+  EXPECT_EQ(hull->mesh.num_faces(), 0);
+  // Everything is carved at the coarsest level.
+  ASSERT_GE(hull->cells_tested.size(), 2u);
+  EXPECT_EQ(hull->cells_tested[1], 0);
+}
+
+TEST(VisualHull, DefaultVolumeIsSeenByEveryCameraAndHoldsTheSubject) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.cameras.size(), 8u);
+  auto box = CommonFieldOfView(s.cameras);
+  ASSERT_TRUE(box.ok()) << box.status().ToString();
+  EXPECT_NEAR(box->min().z(), 0.0, 1e-12);
+  for (int corner = 0; corner < 8; ++corner) {
+    const Vec3 p = box->corner(static_cast<Eigen::AlignedBox3d::CornerType>(corner));
+    for (const Camera& c : s.cameras) {
+      Eigen::Vector2d px;
+      ASSERT_TRUE(c.Project(p, &px));
+      EXPECT_TRUE(c.InImage(px)) << "corner " << corner << " camera " << c.name;
+    }
+  }
+  // Maximal: 5% larger sideways, some corner leaves some image.
+  const Vec3 centre = box->center();
+  const Vec3 half = 0.5 * box->sizes();
+  bool all_seen = true;
+  for (int corner = 0; corner < 8; ++corner) {
+    const Vec3 p(centre.x() + ((corner & 1) ? 1.05 : -1.05) * half.x(),
+                 centre.y() + ((corner & 2) ? 1.05 : -1.05) * half.y(),
+                 (corner & 4) ? box->max().z() : 0.0);
+    for (const Camera& c : s.cameras) {
+      Eigen::Vector2d px;
+      all_seen = all_seen && c.Project(p, &px) && c.InImage(px);
+    }
+  }
+  EXPECT_FALSE(all_seen);
+  // The subject stands inside it (its soles may sink a few millimetres into the floor).
+  const Eigen::AlignedBox3d slack(box->min() - Vec3::Constant(0.01), box->max());
+  for (int i = 0; i < s.truth.num_vertices(); ++i) {
+    ASSERT_TRUE(slack.contains(Vec3(s.truth.V.row(i).transpose()))) << "vertex " << i;
+  }
+}
+
+TEST(VisualHull, RejectsBadInputsNamingThem) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.masks.size(), 8u);
+  std::vector<cv::Mat> masks = s.masks;
+  masks[3] = cv::Mat::zeros(100, 100, CV_8UC1);
+  auto r = ComputeVisualHull(s.cameras, masks, TestOptions());
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("camera 03"), std::string::npos) << r.status().ToString();
+  masks.pop_back();
+  EXPECT_FALSE(ComputeVisualHull(s.cameras, masks, TestOptions()).ok());
+
+  VisualHullOptions o = TestOptions();
+  o.voxel_size = 0;
+  EXPECT_FALSE(o.Validate().ok());
+  o = TestOptions();
+  o.tolerance = -1;
+  EXPECT_FALSE(o.Validate().ok());
+  o = TestOptions();
+  o.top_block_cells = 24;
+  EXPECT_NE(o.Validate().message().find("top_block_cells"), std::string::npos);
+  o = TestOptions();
+  o.surface.min_component_volume_fraction = 2;
+  EXPECT_NE(o.Validate().message().find("surface"), std::string::npos);
+  EXPECT_TRUE(TestOptions().Validate().ok());
+}
+
+}  // namespace
+}  // namespace mocap

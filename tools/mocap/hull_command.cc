@@ -1,0 +1,97 @@
+// `mocap hull`: visual hulls of a capture's frames, written as PLY with a report.
+#include <CLI/CLI.hpp>
+
+#include <algorithm>
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+
+#include "recon/hull/hull_stage.h"
+#include "tools/mocap/capture_flags.h"
+#include "tools/mocap/commands.h"
+#include "tools/mocap/terminal_progress.h"
+
+namespace mocap::cli {
+
+void AddHullCommand(CLI::App& app, Context& context) {
+  auto* cmd = app.add_subcommand(
+      "hull", "carve the visual hull of every frame from the silhouettes (hulls/NNNNNN.ply)");
+  auto flags = std::make_shared<CaptureFlags>();
+  auto opts = std::make_shared<HullStageOptions>();
+  auto out = std::make_shared<std::string>();
+  auto masks_from = std::make_shared<std::string>("auto");
+  auto volume = std::make_shared<std::string>();
+  AddCaptureFlags(cmd, flags.get());
+  cmd->add_option("--out", *out, "folder for hulls/ and report.json")->required();
+  cmd->add_option("--voxel", opts->hull.voxel_size, "finest cell size (m)")->capture_default_str();
+  cmd->add_option("--tolerance", opts->hull.tolerance,
+                  "a cell survives when inside N-K of the N views that see it")
+      ->capture_default_str();
+  cmd->add_option("--masks-from", *masks_from,
+                  "masks: the capture's masks/; images: silhouettes from the images; auto: masks/ "
+                  "when present")
+      ->check(CLI::IsMember({"auto", "masks", "images"}))
+      ->capture_default_str();
+  cmd->add_option("--volume", *volume,
+                  "working volume x0,y0,z0,x1,y1,z1 (m); default: the cameras' common view");
+  cmd->add_option("--edge", opts->hull.surface.target_edge_length, "surface edge length (m)")
+      ->capture_default_str();
+  cmd->callback([flags, opts, out, masks_from, volume, &context] {
+    auto co = ToCaptureOptions(*flags);
+    if (!co.ok()) {
+      std::cerr << "mocap hull: " << co.status().message() << "\n";
+      context.exit_code = 2;
+      return;
+    }
+    HullStageOptions o = *opts;
+    o.masks_from = *masks_from == "masks"    ? MaskSource::kMasks
+                   : *masks_from == "images" ? MaskSource::kImages
+                                             : MaskSource::kAuto;
+    if (!volume->empty()) {
+      std::vector<double> v;
+      std::stringstream ss(*volume);
+      std::string item;
+      while (std::getline(ss, item, ',')) {
+        try {
+          v.push_back(std::stod(item));
+        } catch (const std::exception&) {
+          v.clear();
+          break;
+        }
+      }
+      if (v.size() != 6 || !(v[0] < v[3] && v[1] < v[4] && v[2] < v[5])) {
+        std::cerr << "mocap hull: --volume " << *volume
+                  << ": expected six numbers x0,y0,z0,x1,y1,z1 with x0<x1, y0<y1, z0<z1\n";
+        context.exit_code = 2;
+        return;
+      }
+      o.hull.working_volume = Eigen::AlignedBox3d(Vec3(v[0], v[1], v[2]), Vec3(v[3], v[4], v[5]));
+    }
+    auto capture = Capture::Open(flags->capture_dir, *co);
+    if (!capture.ok()) {
+      std::cerr << "mocap hull: " << capture.status().ToString() << "\n";
+      context.exit_code = 1;
+      return;
+    }
+    TerminalProgress progress(context.cancel);
+    auto report = WriteHulls(*capture, o, *out, progress.sink());
+    progress.Finish();
+    if (!report.ok()) {
+      std::cerr << "mocap hull: " << report.status().ToString() << "\n";
+      context.exit_code = report.status().code() == StatusCode::kCancelled ? 130 : 1;
+      return;
+    }
+    std::printf("%7s %9s %9s %10s %9s %6s %11s\n", "frame", "masks ms", "hull ms", "volume L",
+                "height m", "parts", "min IoU");
+    for (const auto& f : report->frames) {
+      const double min_iou =
+          f.view_iou.empty() ? 0.0 : *std::min_element(f.view_iou.begin(), f.view_iou.end());
+      std::printf("%7d %9.1f %9.1f %10.1f %9.3f %6d %11.4f\n", f.frame, 1000 * f.seconds_masks,
+                  1000 * f.seconds_hull, 1000 * f.volume, f.height, f.components, min_iou);
+    }
+    std::printf("wrote %s/hulls and %s/report.json (%.1f s)\n", out->c_str(), out->c_str(),
+                report->seconds);
+  });
+}
+
+}  // namespace mocap::cli
