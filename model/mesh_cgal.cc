@@ -323,10 +323,11 @@ bool DoesSelfIntersect(const TriMesh& mesh) {
   }
 }
 
-bool IsOutwardOriented(const TriMesh& mesh) {
-  if (!IsClosed(mesh) || !IsTwoManifold(mesh)) return false;
-  int count = 0;
-  const std::vector<int> comp = FaceComponents(mesh, &count);
+namespace {
+
+// Signed volume enclosed by each face component (`comp` from FaceComponents).
+std::vector<double> ComponentVolumes(const TriMesh& mesh, const std::vector<int>& comp,
+                                     int count) {
   std::vector<double> volume(count, 0.0);
   for (int f = 0; f < mesh.num_faces(); ++f) {
     const Vec3 a = mesh.V.row(mesh.F(f, 0));
@@ -334,6 +335,16 @@ bool IsOutwardOriented(const TriMesh& mesh) {
     const Vec3 c = mesh.V.row(mesh.F(f, 2));
     volume[comp[f]] += a.dot(b.cross(c)) / 6.0;
   }
+  return volume;
+}
+
+}  // namespace
+
+bool IsOutwardOriented(const TriMesh& mesh) {
+  if (!IsClosed(mesh) || !IsTwoManifold(mesh)) return false;
+  int count = 0;
+  const std::vector<int> comp = FaceComponents(mesh, &count);
+  std::vector<double> volume = ComponentVolumes(mesh, comp, count);
   return std::all_of(volume.begin(), volume.end(), [](double v) { return v > 0; });
 }
 
@@ -526,13 +537,7 @@ TriMesh KeepLargestComponents(const TriMesh& mesh, double min_volume_fraction) {
   if (!IndicesInRange(mesh) || mesh.num_faces() == 0) return mesh;
   int count = 0;
   const std::vector<int> comp = FaceComponents(mesh, &count);
-  std::vector<double> volume(count, 0.0);
-  for (int f = 0; f < mesh.num_faces(); ++f) {
-    const Vec3 a = mesh.V.row(mesh.F(f, 0));
-    const Vec3 b = mesh.V.row(mesh.F(f, 1));
-    const Vec3 c = mesh.V.row(mesh.F(f, 2));
-    volume[comp[f]] += a.dot(b.cross(c)) / 6.0;
-  }
+  std::vector<double> volume = ComponentVolumes(mesh, comp, count);
   for (double& v : volume) v = std::abs(v);
   const double largest = *std::max_element(volume.begin(), volume.end());
   std::vector<bool> keep(mesh.num_faces());
