@@ -17,7 +17,7 @@ Vec3 Mirror(const Vec3& axis, bool right) {
 
 Joint MakeJoint(const std::string& name, int parent, const Vec3& offset, JointType type,
                 std::vector<Vec3> axes, std::vector<std::string> dof_names,
-                std::vector<double> lower_deg, std::vector<double> upper_deg) {
+                const std::vector<double>& lower_deg, const std::vector<double>& upper_deg) {
   Joint j;
   j.name = name;
   j.parent = parent;

@@ -83,7 +83,7 @@ bool Camera::Project(const Vec3& point_in_world, Eigen::Vector2d* pixel) const {
 Eigen::Vector2d Camera::UndistortPixel(const Eigen::Vector2d& pixel) const {
   const double yd = (pixel.y() - K(1, 2)) / K(1, 1);
   const double xd = (pixel.x() - K(0, 2) - K(0, 1) * yd) / K(0, 0);
-  const Eigen::Vector2d target(xd, yd);
+  Eigen::Vector2d target(xd, yd);  // not const: returned by move below
   if ((dist.array() == 0.0).all()) return target;
 
   // Damped Newton on distort(x) = target, started at the distorted point (the distortion of a

@@ -586,13 +586,13 @@ Status Capture::CheckCamIndex(int cam, int k) const {
 fs::path Capture::ImagePath(int cam, int k) const {
   const Source& s = *sources_.at(cam);
   if (s.video) return s.video_path;
-  return s.images.at(static_cast<size_t>(frames_.at(k) + s.offset));
+  return s.images.at(static_cast<size_t>(frames_.at(k)) + static_cast<size_t>(s.offset));
 }
 
 fs::path Capture::MaskPath(int cam, int k) const {
   const Source& s = *sources_.at(cam);
   if (!has_masks_) return {};
-  return s.masks.at(static_cast<size_t>(frames_.at(k) + s.offset));
+  return s.masks.at(static_cast<size_t>(frames_.at(k)) + static_cast<size_t>(s.offset));
 }
 
 Result<cv::Mat> Capture::Image(int cam, int k) const {

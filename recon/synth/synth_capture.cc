@@ -135,6 +135,7 @@ const std::map<std::string, std::string>& MakeHumanToCanonical() {
   return m;
 }
 
+// NOLINTNEXTLINE(bugprone-exception-escape): the json member's constructor cannot throw here.
 struct Motion {
   std::vector<Eigen::VectorXd> poses;
   Json source;

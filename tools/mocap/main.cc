@@ -14,11 +14,7 @@ std::atomic<bool> g_cancel{false};
 
 void OnSignal(int) { g_cancel.store(true); }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  std::signal(SIGINT, OnSignal);
-  std::signal(SIGTERM, OnSignal);
+int Run(int argc, char** argv) {
   CLI::App app{
       "mocap: markerless volumetric motion capture from synchronised, calibrated multi-view "
       "video"};
@@ -36,4 +32,20 @@ int main(int argc, char** argv) {
     return app.exit(e);
   }
   return context.exit_code;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  try {
+    return Run(argc, argv);
+  } catch (const std::exception& e) {
+    // Every stage returns errors as values; anything thrown is a defect, reported, not a crash.
+    std::fprintf(stderr, "mocap: internal error: %s\n", e.what());
+  } catch (...) {
+    std::fprintf(stderr, "mocap: internal error\n");
+  }
+  return 70;
 }
