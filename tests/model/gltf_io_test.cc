@@ -684,6 +684,7 @@ TEST(GltfIo, WriteRejectsBadInput) {
 #else  // MOCAP_GLTF_VALIDATOR_TEST
 
 // Runs tools/gltf-validator/validate.mjs on a file; skips when node or the package is absent.
+// NOLINTNEXTLINE(bugprone-exception-escape): the json member's constructor cannot throw here.
 struct ValidatorRun {
   int exit_code = -1;
   nlohmann::json report;
