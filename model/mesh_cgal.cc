@@ -326,8 +326,7 @@ bool DoesSelfIntersect(const TriMesh& mesh) {
 namespace {
 
 // Signed volume enclosed by each face component (`comp` from FaceComponents).
-std::vector<double> ComponentVolumes(const TriMesh& mesh, const std::vector<int>& comp,
-                                     int count) {
+std::vector<double> ComponentVolumes(const TriMesh& mesh, const std::vector<int>& comp, int count) {
   std::vector<double> volume(count, 0.0);
   for (int f = 0; f < mesh.num_faces(); ++f) {
     const Vec3 a = mesh.V.row(mesh.F(f, 0));
