@@ -1,5 +1,7 @@
 #include "model/status.h"
 
+#include <sstream>
+
 namespace mocap {
 
 const char* StatusCodeName(StatusCode code) {
@@ -37,6 +39,13 @@ const char* StatusCodeName(StatusCode code) {
 std::string Status::ToString() const {
   if (ok()) return "OK";
   return std::string(StatusCodeName(code_)) + ": " + message_;
+}
+
+std::string FormatNumber(double value) {
+  std::ostringstream s;
+  s.precision(10);
+  s << value;
+  return s.str();
 }
 
 Status Status::WithContext(const std::string& prefix) const {

@@ -58,6 +58,9 @@ inline Status FailedPrecondition(std::string m) {
   return {StatusCode::kFailedPrecondition, std::move(m)};
 }
 
+// A number for a message: up to 10 significant digits, e.g. "0.1", "1920", "1e-07".
+std::string FormatNumber(double value);
+
 // A value or the Status that explains why there is none.
 template <typename T>
 class [[nodiscard]] Result {

@@ -27,13 +27,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string Num(double v) {
-  std::ostringstream s;
-  s.precision(10);
-  s << v;
-  return s.str();
-}
-
 // Full precision, for writers.
 std::string Exact(double v) {
   std::ostringstream s;
@@ -85,11 +78,12 @@ Result<Mat3> SnapRotation(const Mat3& m, double tolerance, const std::string& wh
   if (!m.array().isFinite().all()) return InvalidArgument(where + "not finite");
   const double error = (m.transpose() * m - Mat3::Identity()).cwiseAbs().maxCoeff();
   if (!(error <= tolerance)) {
-    return InvalidArgument(where + "not a rotation: largest |R^T R - I| element is " + Num(error) +
-                           " (expected at most " + Num(tolerance) + ")");
+    return InvalidArgument(where + "not a rotation: largest |R^T R - I| element is " +
+                           FormatNumber(error) + " (expected at most " + FormatNumber(tolerance) +
+                           ")");
   }
   if (!(m.determinant() > 0.0)) {
-    return InvalidArgument(where + "determinant is " + Num(m.determinant()) +
+    return InvalidArgument(where + "determinant is " + FormatNumber(m.determinant()) +
                            " (expected +1: a rotation, not a reflection)");
   }
   const Eigen::JacobiSVD<Mat3> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
@@ -104,7 +98,7 @@ Status ValidateCamera(const Camera& cam, const fs::path& file) {
 
 Status CheckTolerance(double tolerance, const std::string& owner) {
   if (!(tolerance > 0.0) || !std::isfinite(tolerance)) {
-    return InvalidArgument(owner + ".rotation_tolerance: " + Num(tolerance) +
+    return InvalidArgument(owner + ".rotation_tolerance: " + FormatNumber(tolerance) +
                            " (expected a positive finite number)");
   }
   return Status::Ok();
@@ -601,7 +595,8 @@ Result<const TomlValue*> TomlRequired(const TomlTable& table, const std::string&
 
 Result<int> PositiveInteger(double v, const std::string& where) {
   if (!(v >= 1.0 && v <= 1e6 && v == std::floor(v))) {
-    return InvalidArgument(where + Num(v) + " (expected a positive integer number of pixels)");
+    return InvalidArgument(where + FormatNumber(v) +
+                           " (expected a positive integer number of pixels)");
   }
   return static_cast<int>(v);
 }
@@ -807,8 +802,9 @@ bool EndsWith(const std::string& s, const std::string& suffix) {
 
 Status QualisysReadOptions::Validate() const {
   if (!(distortion_divisor > 0.0) || !std::isfinite(distortion_divisor)) {
-    return InvalidArgument("QualisysReadOptions.distortion_divisor: " + Num(distortion_divisor) +
-                           " (expected a positive finite number)");
+    return InvalidArgument(
+        "QualisysReadOptions.distortion_divisor: " + FormatNumber(distortion_divisor) +
+        " (expected a positive finite number)");
   }
   return CheckTolerance(rotation_tolerance, "QualisysReadOptions");
 }
@@ -853,7 +849,7 @@ Result<std::vector<Camera>> ReadQualisysCalibration(const fs::path& path,
       MOCAP_ASSIGN_OR_RETURN(const double rotation,
                              QualisysNumber(*element, "viewrotation", path, c));
       if (rotation != 0.0) {
-        return InvalidArgument(Where(path, c, "camera.viewrotation") + Num(rotation) +
+        return InvalidArgument(Where(path, c, "camera.viewrotation") + FormatNumber(rotation) +
                                " is not supported (expected 0: images stored as calibrated)");
       }
     }
@@ -982,7 +978,7 @@ Result<std::string> CamerasToToml(const std::vector<Camera>& cameras, bool keep_
       return InvalidArgument("camera " + cam.name + ": name appears twice");
     }
     if (!keep_k3 && cam.dist[4] != 0.0) {
-      return InvalidArgument("camera " + cam.name + ": dist: k3 = " + Num(cam.dist[4]) +
+      return InvalidArgument("camera " + cam.name + ": dist: k3 = " + FormatNumber(cam.dist[4]) +
                              " (expected 0: Pose2Sim files carry k1 k2 p1 p2; pass keep_k3)");
     }
     char table[32];

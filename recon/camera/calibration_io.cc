@@ -16,13 +16,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string Num(double v) {
-  std::ostringstream s;
-  s.precision(10);
-  s << v;
-  return s.str();
-}
-
 // "intri.yml: camera 01: K_01: " — the prefix of every message about one key.
 std::string Where(const fs::path& file, const std::string& camera, const std::string& key) {
   std::string s = file.string() + ": ";
@@ -166,7 +159,7 @@ Result<Eigen::MatrixXd> ReadMatrix(const cv::FileNode& node, const std::string& 
     const double v = static_cast<double>(value);
     if (!std::isfinite(v)) {
       return InvalidArgument(where + "value (" + std::to_string(i / cols) + ", " +
-                             std::to_string(i % cols) + ") is " + Num(v) +
+                             std::to_string(i % cols) + ") is " + FormatNumber(v) +
                              " (expected a finite number)");
     }
     m(i / cols, i % cols) = v;
@@ -224,7 +217,7 @@ Result<int> ReadImageExtent(const cv::FileStorage& storage, const fs::path& file
   }
   if (!std::isfinite(v) || v != std::floor(v) || v <= 0 || v > 1e6) {
     return InvalidArgument(where + "expected a positive integer image " + what + ", found " +
-                           Num(v));
+                           FormatNumber(v));
   }
   return static_cast<int>(v);
 }
@@ -268,14 +261,15 @@ Status ReadIntrinsics(const cv::FileStorage& storage, const fs::path& file, cons
     return InvalidArgument(Where(file, name, k_key) + "expected a 3x3 matrix, found " + Shape(K));
   }
   if (!(K(0, 0) > 0.0) || !(K(1, 1) > 0.0)) {
-    return InvalidArgument(Where(file, name, k_key) + "focal lengths fx = " + Num(K(0, 0)) +
-                           ", fy = " + Num(K(1, 1)) + " (expected both positive)");
+    return InvalidArgument(Where(file, name, k_key) +
+                           "focal lengths fx = " + FormatNumber(K(0, 0)) +
+                           ", fy = " + FormatNumber(K(1, 1)) + " (expected both positive)");
   }
   if (K(1, 0) != 0.0 || K(2, 0) != 0.0 || K(2, 1) != 0.0 || K(2, 2) != 1.0) {
     return InvalidArgument(Where(file, name, k_key) +
                            "expected the form [fx s cx; 0 fy cy; 0 0 1], found last row [" +
-                           Num(K(2, 0)) + ", " + Num(K(2, 1)) + ", " + Num(K(2, 2)) +
-                           "] and K(1,0) = " + Num(K(1, 0)));
+                           FormatNumber(K(2, 0)) + ", " + FormatNumber(K(2, 1)) + ", " +
+                           FormatNumber(K(2, 2)) + "] and K(1,0) = " + FormatNumber(K(1, 0)));
   }
   cam->K = K;
 
@@ -301,7 +295,7 @@ Status ReadIntrinsics(const cv::FileStorage& storage, const fs::path& file, cons
   for (Eigen::Index i = 5; i < n; ++i) {
     if (coefficients[i] != 0.0) {
       return InvalidArgument(Where(file, name, dist_key) + "coefficient " + std::to_string(i) +
-                             " is " + Num(coefficients[i]) +
+                             " is " + FormatNumber(coefficients[i]) +
                              " but only the 5-coefficient model (k1, k2, p1, p2, k3) is "
                              "supported (expected the coefficients after the fifth to be 0)");
     }
@@ -349,12 +343,13 @@ Status ReadExtrinsics(const cv::FileStorage& storage, const fs::path& file, cons
     const Mat3 rot = m;
     const double error = (rot.transpose() * rot - Mat3::Identity()).cwiseAbs().maxCoeff();
     if (error > tol) {
-      return InvalidArgument(Where(file, name, rot_key) + "not a rotation: max |R^T R - I| = " +
-                             Num(error) + " (expected orthonormal within " + Num(tol) + ")");
+      return InvalidArgument(Where(file, name, rot_key) +
+                             "not a rotation: max |R^T R - I| = " + FormatNumber(error) +
+                             " (expected orthonormal within " + FormatNumber(tol) + ")");
     }
     if (rot.determinant() < 0.0) {
       return InvalidArgument(Where(file, name, rot_key) + "not a rotation: determinant " +
-                             Num(rot.determinant()) + " (a reflection; expected +1)");
+                             FormatNumber(rot.determinant()) + " (a reflection; expected +1)");
     }
     from_rot = NearestRotation(rot);
   }
@@ -364,7 +359,7 @@ Status ReadExtrinsics(const cv::FileStorage& storage, const fs::path& file, cons
       return InvalidArgument(Where(file, name, r_key + " / " + rot_key) +
                              "the Rodrigues vector and the rotation matrix disagree: max element "
                              "difference " +
-                             Num(diff) + " (expected within " + Num(tol) + ")");
+                             FormatNumber(diff) + " (expected within " + FormatNumber(tol) + ")");
     }
   }
   cam->R = from_r ? *from_r : *from_rot;
@@ -413,7 +408,7 @@ Status CalibrationReadOptions::Validate() const {
     return InvalidArgument(
         "CalibrationReadOptions: rotation_tolerance: expected a positive "
         "finite number, found " +
-        Num(rotation_tolerance));
+        FormatNumber(rotation_tolerance));
   }
   return Status::Ok();
 }

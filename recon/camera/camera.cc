@@ -11,13 +11,6 @@ namespace {
 // Tolerance of Validate() on R R^T = I and det R = +1 (largest absolute error).
 constexpr double kRotationTolerance = 1e-6;
 
-std::string Num(double v) {
-  std::ostringstream s;
-  s.precision(10);
-  s << v;
-  return s.str();
-}
-
 template <typename Derived>
 bool AllFinite(const Eigen::MatrixBase<Derived>& m) {
   return m.array().isFinite().all();
@@ -151,26 +144,30 @@ Status Camera::Validate() const {
   }
   if (!AllFinite(K)) return InvalidArgument(where + "K: contains a NaN or infinite value");
   if (!(K(0, 0) > 0.0)) {
-    return InvalidArgument(where + "K: focal length fx = " + Num(K(0, 0)) + " is not positive");
+    return InvalidArgument(where + "K: focal length fx = " + FormatNumber(K(0, 0)) +
+                           " is not positive");
   }
   if (!(K(1, 1) > 0.0)) {
-    return InvalidArgument(where + "K: focal length fy = " + Num(K(1, 1)) + " is not positive");
+    return InvalidArgument(where + "K: focal length fy = " + FormatNumber(K(1, 1)) +
+                           " is not positive");
   }
   if (K(1, 0) != 0.0 || K(2, 0) != 0.0 || K(2, 1) != 0.0 || K(2, 2) != 1.0) {
-    return InvalidArgument(
-        where + "K: expected the form [fx s cx; 0 fy cy; 0 0 1], found last rows [" + Num(K(1, 0)) +
-        " .. ; " + Num(K(2, 0)) + " " + Num(K(2, 1)) + " " + Num(K(2, 2)) + "]");
+    return InvalidArgument(where +
+                           "K: expected the form [fx s cx; 0 fy cy; 0 0 1], found last rows [" +
+                           FormatNumber(K(1, 0)) + " .. ; " + FormatNumber(K(2, 0)) + " " +
+                           FormatNumber(K(2, 1)) + " " + FormatNumber(K(2, 2)) + "]");
   }
   if (!AllFinite(dist)) return InvalidArgument(where + "dist: contains a NaN or infinite value");
   if (!AllFinite(R)) return InvalidArgument(where + "R: contains a NaN or infinite value");
   const double orthonormality = (R * R.transpose() - Mat3::Identity()).cwiseAbs().maxCoeff();
   if (orthonormality > kRotationTolerance) {
-    return InvalidArgument(where + "R: not orthonormal (max |R R^T - I| = " + Num(orthonormality) +
-                           ", tolerance " + Num(kRotationTolerance) + ")");
+    return InvalidArgument(where +
+                           "R: not orthonormal (max |R R^T - I| = " + FormatNumber(orthonormality) +
+                           ", tolerance " + FormatNumber(kRotationTolerance) + ")");
   }
   const double det = R.determinant();
   if (std::abs(det - 1.0) > kRotationTolerance) {
-    return InvalidArgument(where + "R: determinant " + Num(det) +
+    return InvalidArgument(where + "R: determinant " + FormatNumber(det) +
                            " is not +1 (a reflection is not a rotation)");
   }
   if (!AllFinite(T)) return InvalidArgument(where + "T: contains a NaN or infinite value");

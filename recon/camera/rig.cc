@@ -8,13 +8,6 @@
 namespace mocap {
 namespace {
 
-std::string Num(double v) {
-  std::ostringstream s;
-  s.precision(10);
-  s << v;
-  return s.str();
-}
-
 // "07" for i = 7 of 8 cameras; at least two digits, more when there are 100 or more cameras.
 std::string RingCameraName(int i, int count) {
   int digits = 2;
@@ -38,13 +31,13 @@ Status RingRigOptions::Validate() const {
   }
   if (!(radius > 0.0) || !std::isfinite(radius)) {
     return InvalidArgument(where + "radius: expected a positive distance in metres, found " +
-                           Num(radius));
+                           FormatNumber(radius));
   }
   if (!std::isfinite(min_height) || !std::isfinite(max_height) || min_height > max_height) {
     return InvalidArgument(where +
                            "min_height, max_height: expected finite heights with "
                            "min_height <= max_height, found " +
-                           Num(min_height) + ", " + Num(max_height));
+                           FormatNumber(min_height) + ", " + FormatNumber(max_height));
   }
   if (!std::isfinite(azimuth_offset)) {
     return InvalidArgument(where + "azimuth_offset: expected a finite angle in radians");
@@ -58,7 +51,7 @@ Status RingRigOptions::Validate() const {
   }
   if (!(focal_length_px > 0.0) || !std::isfinite(focal_length_px)) {
     return InvalidArgument(where + "focal_length_px: expected a positive focal length, found " +
-                           Num(focal_length_px));
+                           FormatNumber(focal_length_px));
   }
   if (!distortion.array().isFinite().all()) {
     return InvalidArgument(where + "distortion: expected finite coefficients");
