@@ -17,6 +17,8 @@
 #include "recon/camera/rig.h"
 #include "tests/support/test_data.h"
 
+#include "tests/support/expect_error.h"
+
 namespace mocap {
 namespace {
 
@@ -164,15 +166,7 @@ void ExpectSameCamera(const Camera& a, const Camera& b, double tol) {
   EXPECT_LT((a.T - b.T).cwiseAbs().maxCoeff(), tol) << a.name;
 }
 
-// Expects a failed status whose message contains each of `parts`.
-void ExpectError(const Status& status, const std::vector<std::string>& parts,
-                 const std::string& what) {
-  ASSERT_FALSE(status.ok()) << what << ": accepted";
-  for (const std::string& part : parts) {
-    EXPECT_NE(status.message().find(part), std::string::npos)
-        << what << ": message '" << status.message() << "' does not name '" << part << "'";
-  }
-}
+using testing::ExpectError;
 
 TEST(CalibrationIo, WriteThenReadRoundTrips) {
   const fs::path dir = testing::ScratchDir("calibration_round_trip");

@@ -11,6 +11,8 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 
+#include "tests/support/expect_error.h"
+
 namespace mocap {
 namespace {
 
@@ -309,15 +311,7 @@ TEST(Camera, InImageUsesPixelCentresAtIntegers) {
   EXPECT_FALSE(cam.InImage(Vec2(std::nan(""), 10.0)));
 }
 
-// Expects a failed status whose message contains each of `parts`.
-void ExpectError(const Status& status, const std::vector<std::string>& parts,
-                 const std::string& what) {
-  ASSERT_FALSE(status.ok()) << what << ": accepted";
-  for (const std::string& part : parts) {
-    EXPECT_NE(status.message().find(part), std::string::npos)
-        << what << ": message '" << status.message() << "' does not name '" << part << "'";
-  }
-}
+using testing::ExpectError;
 
 TEST(Camera, ValidateCatchesEachBadCase) {
   Mat3 K;
