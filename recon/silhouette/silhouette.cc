@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -78,11 +79,20 @@ Status SilhouetteOptions::Validate() const {
   if (!(component_fraction > 0 && component_fraction <= 1)) {
     return InvalidArgument("silhouette: component_fraction must be in (0, 1]");
   }
+  if (attach_distance < 0 || attach_distance > 100) {
+    return InvalidArgument("silhouette: attach_distance must be in [0, 100] px");
+  }
   if (min_component_area < 0) {
     return InvalidArgument("silhouette: min_component_area must be >= 0 px");
   }
   if (!(max_hole_fraction >= 0 && max_hole_fraction <= 1)) {
     return InvalidArgument("silhouette: max_hole_fraction must be in [0, 1]");
+  }
+  if (refine_band < 0 || refine_band > 10) {
+    return InvalidArgument("silhouette: refine_band must be in [0, 10] px");
+  }
+  if (!(refine_min_contrast >= 0 && refine_min_contrast <= 442)) {
+    return InvalidArgument("silhouette: refine_min_contrast must be in [0, 442] grey levels");
   }
   return Status::Ok();
 }
@@ -194,9 +204,10 @@ Result<cv::Mat> RawForegroundFromPlate(const cv::Mat& image, const cv::Mat& plat
 
 Result<cv::Mat> SilhouetteFromPlate(const cv::Mat& image, const cv::Mat& plate,
                                     const SilhouetteOptions& options) {
-  MOCAP_ASSIGN_OR_RETURN(cv::Mat raw, RawForegroundFromPlate(image, plate, options));
+  double gain = 1.0;
+  MOCAP_ASSIGN_OR_RETURN(cv::Mat raw, RawForegroundFromPlate(image, plate, options, &gain));
   try {
-    return CleanMask(raw, options);
+    return RefineBoundary(CleanMask(raw, options), image, plate, gain, options);
   } catch (const cv::Exception& e) {
     return Internal(std::string("silhouette: OpenCV: ") + e.what());
   }
@@ -235,11 +246,41 @@ cv::Mat CleanMask(const cv::Mat& raw, const SilhouetteOptions& options) {
                                     options.component_fraction * largest);
   std::vector<uint8_t> keep(n, 0);
   int kept_area = 0;
+  bool any_small = false;
   for (int i = 1; i < n; ++i) {
     const int area = stats.at<int>(i, cv::CC_STAT_AREA);
     if (area >= keep_area) {
       keep[i] = 255;
       kept_area += area;
+    } else if (area >= options.min_component_area) {
+      any_small = true;
+    }
+  }
+  if (any_small && options.attach_distance > 0 && kept_area > 0) {
+    // Distance of every pixel to the kept components; a small component is attached when its
+    // nearest pixel lies within attach_distance.
+    cv::Mat not_kept(mask.size(), CV_8UC1);
+    for (int y = 0; y < mask.rows; ++y) {
+      const int* l = labels.ptr<int>(y);
+      uint8_t* o = not_kept.ptr<uint8_t>(y);
+      for (int x = 0; x < mask.cols; ++x) o[x] = keep[l[x]] ? 0 : 255;
+    }
+    cv::Mat dist;
+    cv::distanceTransform(not_kept, dist, cv::DIST_L2, 3);
+    std::vector<float> nearest(n, std::numeric_limits<float>::infinity());
+    for (int y = 0; y < mask.rows; ++y) {
+      const int* l = labels.ptr<int>(y);
+      const float* d = dist.ptr<float>(y);
+      for (int x = 0; x < mask.cols; ++x) {
+        if (l[x] > 0 && !keep[l[x]]) nearest[l[x]] = std::min(nearest[l[x]], d[x]);
+      }
+    }
+    for (int i = 1; i < n; ++i) {
+      const int area = stats.at<int>(i, cv::CC_STAT_AREA);
+      if (!keep[i] && area >= options.min_component_area && nearest[i] <= options.attach_distance) {
+        keep[i] = 255;
+        kept_area += area;
+      }
     }
   }
   cv::Mat out(mask.size(), CV_8UC1);
@@ -274,6 +315,88 @@ cv::Mat CleanMask(const cv::Mat& raw, const SilhouetteOptions& options) {
         uint8_t* o = out.ptr<uint8_t>(y);
         for (int x = 0; x < out.cols; ++x) o[x] |= fill[l[x]];
       }
+    }
+  }
+  return out;
+}
+
+cv::Mat RefineBoundary(const cv::Mat& mask, const cv::Mat& image, const cv::Mat& background,
+                       double gain, const SilhouetteOptions& options) {
+  const int band = options.refine_band;
+  if (band == 0 || mask.empty() || mask.type() != CV_8UC1 || image.type() != CV_8UC3 ||
+      background.type() != CV_8UC3 || image.size() != mask.size() ||
+      background.size() != mask.size()) {
+    return mask;
+  }
+  // Work inside the mask's bounding box grown by the band and the colour window.
+  const int window = band + 3;  // half side of the window that averages the person's colour
+  const cv::Rect box = cv::boundingRect(mask);
+  if (box.area() == 0) return mask;
+  const int pad = band + window + 1;
+  const cv::Rect roi =
+      cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
+      cv::Rect(0, 0, mask.cols, mask.rows);
+  const cv::Mat m = mask(roi) > 0;
+  cv::Mat inner, outer, grown, shrunk;
+  cv::erode(m, inner, Ellipse(band + 1), cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, 0);
+  cv::dilate(m, outer, Ellipse(band + 1));
+  outer = outer == 0;
+  cv::erode(m, shrunk, Ellipse(band), cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, 0);
+  cv::dilate(m, grown, Ellipse(band));
+  // Box sums over the window around each pixel: the inner pixels' colour and count (the
+  // person's colour), and the outer pixels' brightness in the image and in the background (the
+  // local shading of the background: a shadow next to the person darkens it).
+  const cv::Size win(2 * window + 1, 2 * window + 1);
+  auto box_sum = [&](const cv::Mat& in) {
+    cv::Mat sum;
+    cv::boxFilter(in, sum, -1, win, cv::Point(-1, -1), false, cv::BORDER_CONSTANT);
+    return sum;
+  };
+  cv::Mat inner_f, outer_f, colour_f, bg_f, grey_img, grey_bg;
+  inner.convertTo(inner_f, CV_32F, 1.0 / 255.0);
+  outer.convertTo(outer_f, CV_32F, 1.0 / 255.0);
+  image(roi).convertTo(colour_f, CV_32FC3);
+  background(roi).convertTo(bg_f, CV_32FC3);
+  cv::transform(colour_f, grey_img, cv::Matx13f(1, 1, 1));
+  cv::transform(bg_f, grey_bg, cv::Matx13f(1, 1, 1));
+  cv::Mat inner3;
+  cv::merge(std::vector<cv::Mat>{inner_f, inner_f, inner_f}, inner3);
+  const cv::Mat sum_colour = box_sum(colour_f.mul(inner3));
+  const cv::Mat sum_count = box_sum(inner_f);
+  const cv::Mat sum_outer_img = box_sum(grey_img.mul(outer_f));
+  const cv::Mat sum_outer_bg = box_sum(grey_bg.mul(outer_f));
+
+  cv::Mat out = mask.clone();
+  const float lo = static_cast<float>(options.shadow_min_ratio);
+  const float hi = static_cast<float>(std::max(options.highlight_max_ratio, gain));
+  const float min_contrast2 =
+      static_cast<float>(options.refine_min_contrast * options.refine_min_contrast);
+  for (int y = 0; y < roi.height; ++y) {
+    const uint8_t* pg = grown.ptr<uint8_t>(y);
+    const uint8_t* ps = shrunk.ptr<uint8_t>(y);
+    const cv::Vec3f* pc = sum_colour.ptr<cv::Vec3f>(y);
+    const float* pn = sum_count.ptr<float>(y);
+    const float* poi = sum_outer_img.ptr<float>(y);
+    const float* pob = sum_outer_bg.ptr<float>(y);
+    const cv::Vec3b* pi = image.ptr<cv::Vec3b>(y + roi.y) + roi.x;
+    const cv::Vec3b* pb = background.ptr<cv::Vec3b>(y + roi.y) + roi.x;
+    uint8_t* po = out.ptr<uint8_t>(y + roi.y) + roi.x;
+    for (int x = 0; x < roi.width; ++x) {
+      if (pg[x] == 0 || ps[x] != 0) continue;  // not within the band of the contour
+      if (pn[x] < 0.5f) continue;              // no inner pixel near: keep the decision
+      // The background's shading here: the global gain, or the local ratio of image to
+      // background brightness outside the person, within the shadow and highlight bounds.
+      float shade = static_cast<float>(gain);
+      if (pob[x] > 30.0f) shade = std::clamp(poi[x] / pob[x], lo, hi);
+      float fb2 = 0, ib_fb = 0;
+      for (int ch = 0; ch < 3; ++ch) {
+        const float f = pc[x][ch] / pn[x];
+        const float b = shade * pb[x][ch];
+        fb2 += (f - b) * (f - b);
+        ib_fb += (pi[x][ch] - b) * (f - b);
+      }
+      if (fb2 < min_contrast2) continue;  // person and background alike here
+      po[x] = ib_fb >= 0.5f * fb2 ? 255 : 0;
     }
   }
   return out;
@@ -393,7 +516,8 @@ Result<cv::Mat> BackgroundModel::Mask(const cv::Mat& frame) {
     cv::Mat fg;
     impl_->subtractor->apply(f, fg, 0.0);  // rate 0: the model is not changed
     // 255 = foreground, 127 = shadow, 0 = background.
-    return CleanMask(fg > 200, impl_->options.clean);
+    return RefineBoundary(CleanMask(fg > 200, impl_->options.clean), f, background, 1.0,
+                          impl_->options.clean);
   } catch (const cv::Exception& e) {
     return Internal(std::string("background model: OpenCV: ") + e.what());
   }

@@ -50,10 +50,25 @@ struct SilhouetteOptions {
   double component_fraction = 0.05;  // keep components with area >= this fraction of the largest
                                      // (dimensionless, in (0, 1]; 1 = the largest only); low
                                      // enough to keep a hand cut off at the wrist, 0.05
-  int min_component_area = 20;      // components smaller than this are dropped in any case (px), 20
+  int min_component_area = 20;  // components smaller than this are dropped in any case (px), 20
+  // Smaller components (at least min_component_area) are kept too when they lie within this
+  // distance of a kept one (px), 0 = never; default 12: a forearm whose colour matches the floor
+  // at the elbow is cut off by a gap of some pixels, while noise and ghosts lie far away.
+  int attach_distance = 12;
   bool fill_holes = true;           // fill background regions not connected to the border, true
   double max_hole_fraction = 0.05;  // fill only holes up to this fraction of the mask's area,
                                     // leaving true gaps such as an arm on the hip; 1 = all; 0.05
+  // Sub-pixel boundary refinement (RefineBoundary), after the clean-up, when a background colour
+  // is known (a plate, or a learned model's background image): pixels within this distance of
+  // the mask's contour are re-decided by their coverage (px); 0 = off; default 0. For lossy
+  // frames: JPEG and video store colour at half resolution, so that the raw decision grows the
+  // person by about a pixel all round (3% of IoU on a 1024 px view); 2 px then recovers it
+  // (SilhouetteStageOptions::lossy_refine_band). On lossless frames the raw boundary is exact
+  // and the refinement, misled by shading across the body's edge, measured slightly worse.
+  int refine_band = 0;
+  // The person's and the background's colours must differ by at least this for a pixel to be
+  // re-decided (grey levels); nearer colours give no usable coverage; default 12.
+  double refine_min_contrast = 12.0;
 
   Status Validate() const;
 };
@@ -78,6 +93,16 @@ Result<cv::Mat> RawForegroundFromPlate(const cv::Mat& image, const cv::Mat& plat
 // closing, connected components, holes. Returns a CV_8UC1 0/255 mask of the same size; an empty
 // Mat for empty input or options that do not validate.
 cv::Mat CleanMask(const cv::Mat& raw, const SilhouetteOptions& options);
+
+// Re-decides the pixels of `mask` (CV_8UC1 0/255) within options.refine_band of its contour by
+// their coverage: a pixel's colour I is modelled as a blend beta F + (1 - beta) B of the
+// person's colour F (the mean colour of the mask's pixels at least refine_band + 1 inside, in a
+// window around the pixel) and the background's B (`background`, times `gain`), and the pixel is
+// foreground when beta >= 1/2, i.e. when its centre is more likely inside than out. Pixels where
+// |F - B| < refine_min_contrast, or without inner pixels near them, keep their decision. Returns
+// the refined mask; the input unchanged for refine_band = 0.
+cv::Mat RefineBoundary(const cv::Mat& mask, const cv::Mat& image, const cv::Mat& background,
+                       double gain, const SilhouetteOptions& options);
 
 // Intersection over union of two masks (>0 = inside) of one size; 1 when both are empty, 0 when
 // the sizes differ.

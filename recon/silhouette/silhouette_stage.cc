@@ -1,6 +1,7 @@
 #include "recon/silhouette/silhouette_stage.h"
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 
@@ -14,13 +15,30 @@ Status SilhouetteStageOptions::Validate() const {
   MOCAP_RETURN_IF_ERROR(plate.Validate().WithContext("silhouettes: plate options"));
   MOCAP_RETURN_IF_ERROR(learned.Validate().WithContext("silhouettes: learned-model options"));
   if (learn_frames < 1) return InvalidArgument("silhouettes: learn_frames must be >= 1");
+  if (lossy_refine_band < 0 || lossy_refine_band > 10) {
+    return InvalidArgument("silhouettes: lossy_refine_band must be in [0, 10] px");
+  }
   return Status::Ok();
 }
+
+namespace {
+
+// Whether camera `cam`'s frames are lossy-compressed: a video, or JPEG images.
+bool IsLossy(const Capture& capture, int cam) {
+  if (capture.is_video(cam) || capture.num_frames() == 0) return true;
+  std::string ext = capture.ImagePath(cam, 0).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
+  return ext == ".jpg" || ext == ".jpeg";
+}
+
+}  // namespace
 
 struct SilhouetteSource::Impl {
   const Capture* capture = nullptr;
   SilhouetteStageOptions options;
-  std::vector<cv::Mat> plates;  // empty where the camera uses a learned model
+  std::vector<cv::Mat> plates;                   // empty where the camera uses a learned model
+  std::vector<SilhouetteOptions> plate_options;  // per camera: options.plate, refined if lossy
   std::vector<std::unique_ptr<BackgroundModel>> models;
   std::vector<std::string> methods;
 };
@@ -36,10 +54,15 @@ Result<std::unique_ptr<SilhouetteSource>> SilhouetteSource::Create(
   impl->options = options;
   const int nc = capture.num_cameras();
   impl->plates.resize(nc);
+  impl->plate_options.assign(nc, options.plate);
   impl->models.resize(nc);
   impl->methods.resize(nc);
   for (int c = 0; c < nc; ++c) {
     const std::string& name = capture.cameras()[c].name;
+    const bool lossy = IsLossy(capture, c);
+    if (lossy && impl->plate_options[c].refine_band == 0) {
+      impl->plate_options[c].refine_band = options.lossy_refine_band;
+    }
     if (options.use_plates && capture.has_background(c)) {
       MOCAP_ASSIGN_OR_RETURN(impl->plates[c], capture.Background(c));
       impl->methods[c] = "plate";
@@ -51,6 +74,9 @@ Result<std::unique_ptr<SilhouetteSource>> SilhouetteSource::Create(
     // with the initial state.
     BackgroundModelOptions learned = options.learned;
     learned.history = std::max(1, samples);
+    if (lossy && learned.clean.refine_band == 0) {
+      learned.clean.refine_band = options.lossy_refine_band;
+    }
     MOCAP_ASSIGN_OR_RETURN(impl->models[c], BackgroundModel::Create(learned));
     for (int s = 0; s < samples; ++s) {
       if (progress.Cancelled()) return Cancelled("silhouettes: cancelled");
@@ -73,7 +99,7 @@ Result<cv::Mat> SilhouetteSource::Mask(int cam, int k) {
   const std::string where = "camera " + impl_->capture->cameras()[cam].name + ", frame " +
                             std::to_string(impl_->capture->frame_index(k));
   if (!impl_->plates[cam].empty()) {
-    auto mask = SilhouetteFromPlate(image, impl_->plates[cam], impl_->options.plate);
+    auto mask = SilhouetteFromPlate(image, impl_->plates[cam], impl_->plate_options[cam]);
     if (!mask.ok()) return mask.status().WithContext(where);
     return mask;
   }

@@ -21,6 +21,12 @@ struct SilhouetteStageOptions {
   BackgroundModelOptions learned;  // the learned model, for cameras without a plate
   bool use_plates = true;          // use background/ plates where present, default true
   int learn_frames = 60;  // frames sampled evenly over the capture to learn from, default 60
+  // Boundary refinement (SilhouetteOptions::refine_band) for cameras whose frames are lossy:
+  // JPEG images and videos store colour at half resolution, so that differencing grows the
+  // person by about a pixel all round; where the plate's (or learned model's) refine_band is 0
+  // these cameras use this band (px), 0 = never; default 2. Lossless frames (PNG) keep theirs:
+  // on them the raw boundary is already exact and the refinement measured slightly worse.
+  int lossy_refine_band = 2;
 
   Status Validate() const;
 };
