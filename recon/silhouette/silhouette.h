@@ -97,7 +97,10 @@ cv::Mat CleanMask(const cv::Mat& raw, const SilhouetteOptions& options);
 // Re-decides the pixels of `mask` (CV_8UC1 0/255) within options.refine_band of its contour by
 // their coverage: a pixel's colour I is modelled as a blend beta F + (1 - beta) B of the
 // person's colour F (the mean colour of the mask's pixels at least refine_band + 1 inside, in a
-// window around the pixel) and the background's B (`background`, times `gain`), and the pixel is
+// window around the pixel) and the background's B (`background` times its local shading: the
+// ratio of image to background brightness over the pixels at least refine_band + 1 outside in
+// that window, clamped to [shadow_min_ratio, max(highlight_max_ratio, gain)]; `gain` where there
+// are none), so that a shadow beside the person is not blended in; the pixel is
 // foreground when beta >= 1/2, i.e. when its centre is more likely inside than out. Pixels where
 // |F - B| < refine_min_contrast, or without inner pixels near them, keep their decision. Returns
 // the refined mask; the input unchanged for refine_band = 0.
