@@ -17,6 +17,9 @@ mocap_add_library(mocap_model
     body_template.cc
     bvh.cc
     retarget.cc
+    mesh_laplacian.cc
+    shape_deform.cc
+    joint_regressor.cc
   PUBLIC_DEPS
     Eigen3::Eigen
   PRIVATE_DEPS
