@@ -39,3 +39,4 @@ add_test(NAME cli_test
           ${CMAKE_BINARY_DIR}/tests/scratch/cli)
 set_tests_properties(cli_test PROPERTIES TIMEOUT 300)
 mocap_add_test(recon_visual_hull_test SOURCES recon/visual_hull_test.cc DEPS mocap_recon)
+mocap_add_test(recon_real_hull_test SOURCES recon/real_hull_test.cc DEPS mocap_recon)

@@ -22,13 +22,39 @@ Status HullStageOptions::Validate() const {
   return silhouettes.Validate();
 }
 
+Result<int> ChooseMinViews(const std::vector<Camera>& cameras) {
+  const int n = static_cast<int>(cameras.size());
+  if (n == 0) return InvalidArgument("hull: no cameras");
+  int best = 0;
+  double best_area = -1;
+  for (int m = n; m >= std::min(n, 2); --m) {
+    auto box = SharedFieldOfView(cameras, m);
+    if (!box.ok()) continue;
+    const Vec3 size = box->sizes();
+    if (size.x() >= kPersonFootprint && size.y() >= kPersonFootprint) return m;
+    if (size.x() * size.y() > best_area) {
+      best_area = size.x() * size.y();
+      best = m;
+    }
+  }
+  if (best == 0) {
+    return FailedPrecondition("hull: no floor region up to " + std::to_string(kSharedFieldTop) +
+                              " m is seen by 2 cameras");
+  }
+  return best;
+}
+
 Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOptions& options,
                                    const fs::path& out_dir, const Progress& progress) {
   const auto t0 = Clock::now();
   MOCAP_RETURN_IF_ERROR(options.Validate());
   VisualHullOptions hull = options.hull;
+  if (hull.min_views == 0) {
+    MOCAP_ASSIGN_OR_RETURN(hull.min_views, ChooseMinViews(capture.cameras()));
+  }
   if (hull.working_volume.isEmpty()) {
-    MOCAP_ASSIGN_OR_RETURN(hull.working_volume, CommonFieldOfView(capture.cameras()));
+    MOCAP_ASSIGN_OR_RETURN(hull.working_volume,
+                           SharedFieldOfView(capture.cameras(), hull.min_views));
   }
   MOCAP_RETURN_IF_ERROR(hull.Validate().WithContext("hull"));
   bool use_masks = options.masks_from == MaskSource::kMasks ||
@@ -48,6 +74,7 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
 
   HullStageReport report;
   report.working_volume = hull.working_volume;
+  report.min_views = hull.min_views;
   for (const Camera& c : capture.cameras()) report.cameras.push_back(c.name);
   const int nc = capture.num_cameras(), nf = capture.num_frames();
   nlohmann::json frames = nlohmann::json::array();
@@ -75,9 +102,24 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
     fr.volume = result->volume;
     fr.area = result->area;
     const TriMesh& mesh = result->mesh;
-    if (mesh.num_vertices() > 0) {
-      fr.height = mesh.V.col(2).maxCoeff();
-      fr.components = CountConnectedComponents(mesh);
+    if (mesh.num_vertices() > 0) fr.height = mesh.V.col(2).maxCoeff();
+    fr.components_found = result->components;
+    // Every kept component and the largest dropped ones (a learned model's masks leave hundreds
+    // of specks, which are only counted).
+    constexpr int kListedComponents = 16;
+    nlohmann::json components = nlohmann::json::array();
+    for (size_t i = 0; i < result->components.size(); ++i) {
+      const HullComponent& c = result->components[i];
+      fr.components += c.kept ? 1 : 0;
+      if (!c.kept && i >= kListedComponents) continue;
+      const Eigen::AlignedBox3d& b = c.box;
+      components.push_back(
+          {{"kept", c.kept},
+           {"cells", c.cells},
+           {"volume_m3", c.volume},
+           {"views_agreeing", c.views_agreeing},
+           {"box",
+            {{b.min().x(), b.min().y(), b.min().z()}, {b.max().x(), b.max().y(), b.max().z()}}}});
     }
     for (int c = 0; c < nc; ++c) {
       fr.view_iou.push_back(mesh.num_faces() > 0
@@ -97,6 +139,7 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
                         {"distance_transforms", t.distance_transforms},
                         {"carve", t.carve},
                         {"grid", t.grid},
+                        {"components", t.components},
                         {"extract", t.extract},
                         {"cleanup", t.cleanup},
                         {"remesh", t.remesh}}},
@@ -106,6 +149,9 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
                       {"area_m2", fr.area},
                       {"height_m", fr.height},
                       {"components", fr.components},
+                      {"components_found", result->components.size()},
+                      {"components_dropped", result->components.size() - fr.components},
+                      {"component_list", components},
                       {"vertices", mesh.num_vertices()},
                       {"silhouette_iou", fr.view_iou}});
     report.frames.push_back(fr);
@@ -120,6 +166,7 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
       {"masks_from", use_masks ? "masks" : "images"},
       {"voxel_size_m", hull.voxel_size},
       {"tolerance", hull.tolerance},
+      {"min_views", hull.min_views},
       {"working_volume",
        {{v.min().x(), v.min().y(), v.min().z()}, {v.max().x(), v.max().y(), v.max().z()}}},
       {"seconds", report.seconds},

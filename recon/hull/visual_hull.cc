@@ -183,12 +183,21 @@ inline double SignedDistanceAt(const View& v, const Eigen::Vector2d& px) {
   const int y0 = std::max(0, std::min(static_cast<int>(y), h - 2));
   const int x1 = std::min(x0 + 1, w - 1), y1 = std::min(y0 + 1, h - 1);
   const double ax = x - x0, ay = y - y0;
+  if (v.InRoi(x0, y0) && v.InRoi(x1, y1)) {  // the common case: one lookup of the rows
+    const float* r0 = v.signed_dist.ptr<float>(y0 - v.roi.y);
+    const float* r1 = v.signed_dist.ptr<float>(y1 - v.roi.y);
+    const int c0 = x0 - v.roi.x, c1 = x1 - v.roi.x;
+    return (1 - ay) * ((1 - ax) * r0[c0] + ax * r0[c1]) + ay * ((1 - ax) * r1[c0] + ax * r1[c1]);
+  }
   return (1 - ay) * ((1 - ax) * v.SignedDist(x0, y0) + ax * v.SignedDist(x1, y0)) +
          ay * ((1 - ax) * v.SignedDist(x0, y1) + ax * v.SignedDist(x1, y1));
 }
 
-// The silhouette field (metres, negative inside) at a point; see the header.
-double FieldAt(const std::vector<View>& views, int tolerance, double inside_value, const Vec3& p) {
+// The silhouette field (metres, negative inside) at a point; see the header. `inside_value`
+// (minus the lattice spacing) stands for points that too few views see to be carved, and its
+// negation for points seen by fewer than min_views views.
+double FieldAt(const std::vector<View>& views, int tolerance, int min_views, double inside_value,
+               const Vec3& p) {
   double sd[64];
   double* values = sd;
   std::vector<double> heap;
@@ -203,32 +212,43 @@ double FieldAt(const std::vector<View>& views, int tolerance, double inside_valu
     if (!v.Project(p, &px, &depth) || !v.InImage(px)) continue;
     values[seen++] = SignedDistanceAt(v, px) * depth / v.focal;
   }
+  if (seen < min_views) return -inside_value;
   if (seen <= tolerance) return inside_value;
+  if (tolerance == 0) return *std::max_element(values, values + seen);  // the strict hull
   std::nth_element(values, values + tolerance, values + seen, std::greater<double>());
   return values[tolerance];
 }
 
-// Whether a lattice point is occupied: at most `tolerance` seeing views put it on background
-// (the sign of the field above, without its conversion to metres).
-bool OccupiedAt(const std::vector<View>& views, int tolerance, const Vec3& p) {
-  int carving = 0;
+// Whether a lattice point is occupied: at least min_views views see it and at most `tolerance`
+// of them put it on background (the sign of the field above, without its conversion to metres).
+bool OccupiedAt(const std::vector<View>& views, int tolerance, int min_views, const Vec3& p) {
+  int carving = 0, seen = 0;
   for (const View& v : views) {
     Eigen::Vector2d px;
     double depth;
     if (!v.Project(p, &px, &depth) || !v.InImage(px)) continue;
+    ++seen;
     if (SignedDistanceAt(v, px) >= 0 && ++carving > tolerance) return false;
   }
-  return true;
+  return seen >= min_views;
 }
 
-enum class Verdict { kOutside, kInside, kUnknown };
+// What one view says about every lattice point in a sphere.
+enum class Verdict {
+  kOutside,  // all seen and on background: carved
+  kInside,   // all seen and on foreground
+  kUnseen,   // none seen
+  kKept,     // none carved (each on foreground or unseen), whether seen is not known
+  kUnknown,  // neither
+};
 
-// Whether a sphere (centre, radius in metres) is certainly outside the view's silhouette cone,
-// certainly not carved by the view (all of it on foreground or unseen), or neither.
+// Classifies a sphere (centre, radius in metres) against one view's silhouette cone and image.
 Verdict ClassifySphere(const View& v, const Vec3& centre, double radius) {
   const Camera& cam = *v.camera;
   Eigen::Vector2d px;
   double z;
+  // Wholly behind the camera's plane: no point of it projects.
+  if (cam.CamFromWorld(centre).z() + radius <= Camera::kMinDepth) return Verdict::kUnseen;
   // Too close to (or behind) the camera's plane for the footprint bound below.
   if (!v.Project(centre, &px, &z) || z - radius <= 0.25 * z) return Verdict::kUnknown;
   // The footprint's radius: a bound on the projection Jacobian's largest singular value at the
@@ -254,10 +274,12 @@ Verdict ClassifySphere(const View& v, const Vec3& centre, double radius) {
     // Centre outside the image: unseen entirely when the footprint stays out of it.
     const double dx = std::max({-0.5 - px.x(), px.x() - (cam.width - 0.5), 0.0});
     const double dy = std::max({-0.5 - px.y(), px.y() - (cam.height - 0.5), 0.0});
-    return std::hypot(dx, dy) > r_px ? Verdict::kInside : Verdict::kUnknown;
+    return std::hypot(dx, dy) > r_px ? Verdict::kUnseen : Verdict::kUnknown;
   }
   if (v.DistFgOrBorder(x, y) > r_px) return Verdict::kOutside;
-  if (v.DistBg(x, y) > r_px) return Verdict::kInside;
+  if (v.DistBg(x, y) > r_px) {
+    return v.BorderDistance(x, y) > r_px ? Verdict::kInside : Verdict::kKept;
+  }
   return Verdict::kUnknown;
 }
 
@@ -272,7 +294,11 @@ Result<Lattice> MakeLattice(const std::vector<Camera>& cameras, const VisualHull
   Lattice l;
   Eigen::AlignedBox3d box = o.working_volume;
   if (box.isEmpty()) {
-    MOCAP_ASSIGN_OR_RETURN(box, CommonFieldOfView(cameras));
+    if (o.min_views > 0) {
+      MOCAP_ASSIGN_OR_RETURN(box, SharedFieldOfView(cameras, o.min_views));
+    } else {
+      MOCAP_ASSIGN_OR_RETURN(box, CommonFieldOfView(cameras));
+    }
   }
   l.min = box.min();
   l.spacing = o.voxel_size;
@@ -309,8 +335,8 @@ struct BlockOutput {
 
 class Carver {
  public:
-  Carver(const std::vector<View>& views, const Lattice& lattice, int tolerance)
-      : views_(views), l_(lattice), tolerance_(tolerance) {}
+  Carver(const std::vector<View>& views, const Lattice& lattice, int tolerance, int min_views)
+      : views_(views), l_(lattice), tolerance_(tolerance), min_views_(min_views) {}
 
   double inside_value() const { return -l_.spacing; }
 
@@ -318,8 +344,8 @@ class Carver {
   void Carve(const std::array<int, 3>& lo, int size, int level, BlockOutput* out) const {
     if (size == 1) {
       ++out->tested[level];
-      out->samples.push_back(
-          {lo, FieldAt(views_, tolerance_, inside_value(), l_.Point(lo[0], lo[1], lo[2]))});
+      out->samples.push_back({lo, FieldAt(views_, tolerance_, min_views_, inside_value(),
+                                          l_.Point(lo[0], lo[1], lo[2]))});
       return;
     }
     ++out->tested[level];
@@ -327,21 +353,33 @@ class Carver {
         l_.min + l_.spacing * Vec3(lo[0] + 0.5 * size, lo[1] + 0.5 * size, lo[2] + 0.5 * size);
     // The sphere through the outermost lattice points is enough: only they are tested.
     const double radius = 0.5 * std::sqrt(3.0) * l_.spacing * (size - 1);
-    int outside = 0, unknown = 0;
+    // may_carve: views that carve some point (certainly or not); seen: views that certainly see
+    // every point; unseen: views that certainly see none.
+    const int n = static_cast<int>(views_.size());
+    int outside = 0, may_carve = 0, seen = 0, unseen = 0;
     for (const View& v : views_) {
       switch (ClassifySphere(v, centre, radius)) {
         case Verdict::kOutside:
           ++outside;
-          break;
-        case Verdict::kUnknown:
-          ++unknown;
+          ++may_carve;
+          ++seen;
           break;
         case Verdict::kInside:
+          ++seen;
+          break;
+        case Verdict::kUnseen:
+          ++unseen;
+          break;
+        case Verdict::kKept:
+          break;
+        case Verdict::kUnknown:
+          ++may_carve;
           break;
       }
-      if (outside > tolerance_) return;  // carved away
+      // Carved away, or no point can be seen by enough views.
+      if (outside > tolerance_ || n - unseen < min_views_) return;
     }
-    if (outside + unknown <= tolerance_) {
+    if (may_carve <= tolerance_ && seen >= min_views_) {
       out->inside.push_back({lo, size});
       return;
     }
@@ -361,6 +399,7 @@ class Carver {
   const std::vector<View>& views_;
   const Lattice& l_;
   int tolerance_;
+  int min_views_;
 };
 
 int Log2(int n) {
@@ -379,9 +418,9 @@ struct CarveOutput {
 // Carves the lattice, one coarsest block per task; the outputs are merged in block order, so
 // the result does not depend on the threads.
 CarveOutput CarveAll(const std::vector<View>& views, const Lattice& lattice, int tolerance,
-                     int block) {
+                     int min_views, int block) {
   const int levels = Log2(block) + 1;
-  const Carver carver(views, lattice, tolerance);
+  const Carver carver(views, lattice, tolerance, min_views);
   std::array<int, 3> nb;
   for (int a = 0; a < 3; ++a) nb[a] = (lattice.dims[a] + block - 1) / block;
   const int num_blocks = nb[0] * nb[1] * nb[2];
@@ -467,6 +506,186 @@ std::vector<int> OutlierViews(const std::vector<View>& views, const Lattice& lat
   return outliers;
 }
 
+// A run of consecutive inside samples along x: samples (i0..i1, j, k) of the grid.
+struct Run {
+  int i0, i1;
+  int row;  // j + dims[1] * k
+};
+
+// The connected components of the inside samples (value < 0) of `grid`, whose boundary samples
+// are outside: the 14 neighbours along the edges of the Kuhn tetrahedra of marching tetrahedra
+// (offsets with every coordinate in {0, 1}, and their negatives), so that each component is
+// exactly one surface of ExtractIsoSurface. The samples are grouped into runs along x, and runs
+// of neighbouring rows joined by union-find: sample i of row (j, k) touches samples i and i + 1
+// of rows (j + 1, k), (j, k + 1) and (j + 1, k + 1). `runs` gets the runs in scan order and
+// `run_component` each run's component, numbered from 0 in order of the components' first run;
+// returns the components' sample counts.
+std::vector<int64_t> LabelComponents(const ScalarGrid& grid, std::vector<Run>* runs,
+                                     std::vector<int>* run_component) {
+  const int nx = grid.dims[0], ny = grid.dims[1], nz = grid.dims[2];
+  const int rows = ny * nz;
+  runs->clear();
+  std::vector<int> row_start(rows + 1, 0);
+  for (int r = 0; r < rows; ++r) {
+    row_start[r] = static_cast<int>(runs->size());
+    const double* v = grid.values.data() + static_cast<size_t>(r) * nx;
+    int i = 0;
+    while (i < nx) {
+      while (i < nx && !(v[i] < 0)) ++i;
+      if (i == nx) break;
+      const int i0 = i;
+      while (i < nx && v[i] < 0) ++i;
+      runs->push_back({i0, i - 1, r});
+    }
+  }
+  row_start[rows] = static_cast<int>(runs->size());
+  const int n = static_cast<int>(runs->size());
+  std::vector<int> parent(n);
+  for (int r = 0; r < n; ++r) parent[r] = r;
+  auto find = [&](int a) {
+    while (parent[a] != a) {
+      parent[a] = parent[parent[a]];
+      a = parent[a];
+    }
+    return a;
+  };
+  auto join = [&](int a, int b) {
+    a = find(a);
+    b = find(b);
+    if (a != b) parent[std::max(a, b)] = std::min(a, b);  // the earlier run is the root
+  };
+  for (int k = 0; k < nz; ++k) {
+    for (int j = 0; j < ny; ++j) {
+      const int r = j + ny * k;
+      const int next[3][2] = {{j + 1, k}, {j, k + 1}, {j + 1, k + 1}};
+      for (const auto& nb : next) {
+        if (nb[0] >= ny || nb[1] >= nz) continue;
+        const int r2 = nb[0] + ny * nb[1];
+        // Two sorted lists of disjoint runs: A touches B when B starts at most one past A's end
+        // and ends at or after A's start.
+        int a = row_start[r], b = row_start[r2];
+        while (a < row_start[r + 1] && b < row_start[r2 + 1]) {
+          const Run& ra = (*runs)[a];
+          const Run& rb = (*runs)[b];
+          if (rb.i0 <= ra.i1 + 1 && rb.i1 >= ra.i0) join(a, b);
+          // Advance the run that ends first (A counts as ending one later).
+          if (ra.i1 + 1 < rb.i1) {
+            ++a;
+          } else {
+            ++b;
+          }
+        }
+      }
+    }
+  }
+  run_component->assign(n, -1);
+  std::vector<int64_t> counts;
+  for (int r = 0; r < n; ++r) {
+    const int root = find(r);
+    if ((*run_component)[root] < 0) {
+      (*run_component)[root] = static_cast<int>(counts.size());
+      counts.push_back(0);
+    }
+    const int c = (*run_component)[root];
+    (*run_component)[r] = c;
+    counts[c] += (*runs)[r].i1 - (*runs)[r].i0 + 1;
+  }
+  return counts;
+}
+
+Status CheckMinViews(const std::vector<Camera>& cameras, const VisualHullOptions& o) {
+  if (o.min_views > static_cast<int>(cameras.size())) {
+    return InvalidArgument("VisualHullOptions.min_views " + std::to_string(o.min_views) +
+                           " exceeds the " + std::to_string(cameras.size()) + " cameras");
+  }
+  return Status::Ok();
+}
+
+// Labels the components of the grid's inside samples, measures how many views agree with each
+// (most of an evenly spread sample of at most kAgreementSamples of its points seen by the view
+// and on its foreground), records them in result->components and sets the samples of the
+// components dropped (see HullSurfaceOptions) to outside.
+void FilterComponents(const std::vector<View>& views, const Lattice& lattice,
+                      const HullSurfaceOptions& so, ScalarGrid* grid, HullResult* result) {
+  constexpr int64_t kAgreementSamples = 2000;
+  std::vector<Run> runs;
+  std::vector<int> run_component;
+  const std::vector<int64_t> counts = LabelComponents(*grid, &runs, &run_component);
+  const int nc = static_cast<int>(counts.size());
+  const int nx = grid->dims[0], ny = grid->dims[1];
+  std::vector<int64_t> stride(nc), seen_so_far(nc, 0);
+  std::vector<std::vector<Vec3>> samples(nc);
+  std::vector<std::array<int, 6>> box(
+      nc, {std::numeric_limits<int>::max(), std::numeric_limits<int>::max(),
+           std::numeric_limits<int>::max(), -1, -1, -1});
+  for (int c = 0; c < nc; ++c) stride[c] = (counts[c] + kAgreementSamples - 1) / kAgreementSamples;
+  for (size_t r = 0; r < runs.size(); ++r) {
+    const Run& run = runs[r];
+    const int c = run_component[r];
+    const int j = run.row % ny, k = run.row / ny;
+    std::array<int, 6>& b = box[c];
+    b = {std::min(b[0], run.i0), std::min(b[1], j), std::min(b[2], k),
+         std::max(b[3], run.i1), std::max(b[4], j), std::max(b[5], k)};
+    // Every stride-th sample of the component in scan order.
+    const int64_t len = run.i1 - run.i0 + 1;
+    for (int64_t t = (stride[c] - seen_so_far[c] % stride[c]) % stride[c]; t < len;
+         t += stride[c]) {
+      samples[c].push_back(grid->Position(run.i0 + static_cast<int>(t), j, k));
+    }
+    seen_so_far[c] += len;
+  }
+  std::vector<int> agreeing(nc, 0);
+#pragma omp parallel for schedule(dynamic)
+  for (int c = 0; c < nc; ++c) {
+    for (const View& v : views) {
+      int64_t on_foreground = 0;
+      for (const Vec3& p : samples[c]) {
+        Eigen::Vector2d px;
+        double depth;
+        if (v.Project(p, &px, &depth) && v.InImage(px) && SignedDistanceAt(v, px) < 0) {
+          ++on_foreground;
+        }
+      }
+      if (2 * on_foreground > static_cast<int64_t>(samples[c].size())) ++agreeing[c];
+    }
+  }
+  // Largest first; ties keep the order of the first sample, so the result is deterministic.
+  std::vector<int> order(nc);
+  for (int c = 0; c < nc; ++c) order[c] = c;
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return counts[a] > counts[b]; });
+  int best_agreement = 0;
+  for (int c = 0; c < nc; ++c) best_agreement = std::max(best_agreement, agreeing[c]);
+  int64_t largest = 0;
+  for (int c : order) {
+    if (!so.keep_most_agreed || agreeing[c] == best_agreement) {
+      largest = std::max(largest, counts[c]);
+    }
+  }
+  std::vector<uint8_t> keep(nc, 0);
+  const double cell = lattice.spacing * lattice.spacing * lattice.spacing;
+  for (int c : order) {
+    keep[c] = (!so.keep_most_agreed || agreeing[c] == best_agreement) &&
+              static_cast<double>(counts[c]) >=
+                  so.min_component_volume_fraction * static_cast<double>(largest);
+    HullComponent hc;
+    hc.cells = counts[c];
+    hc.volume = static_cast<double>(counts[c]) * cell;
+    hc.views_agreeing = agreeing[c];
+    const std::array<int, 6>& b = box[c];
+    hc.box = Eigen::AlignedBox3d(
+        grid->Position(b[0], b[1], b[2]) - Vec3::Constant(0.5 * lattice.spacing),
+        grid->Position(b[3], b[4], b[5]) + Vec3::Constant(0.5 * lattice.spacing));
+    hc.kept = keep[c] != 0;
+    result->components.push_back(hc);
+  }
+  const double outside = lattice.spacing;
+  for (size_t r = 0; r < runs.size(); ++r) {
+    if (keep[run_component[r]]) continue;
+    double* row = grid->values.data() + static_cast<size_t>(runs[r].row) * nx;
+    std::fill(row + runs[r].i0, row + runs[r].i1 + 1, outside);
+  }
+}
+
 }  // namespace
 
 Status HullSurfaceOptions::Validate() const {
@@ -493,6 +712,7 @@ Status VisualHullOptions::Validate() const {
     return InvalidArgument("VisualHullOptions.voxel_size must be in [0.001, 0.5] m");
   }
   if (tolerance < 0) return InvalidArgument("VisualHullOptions.tolerance must be >= 0");
+  if (min_views < 0) return InvalidArgument("VisualHullOptions.min_views must be >= 0");
   if (top_block_cells < 2 || top_block_cells > 256 ||
       (top_block_cells & (top_block_cells - 1)) != 0) {
     return InvalidArgument("VisualHullOptions.top_block_cells must be a power of two in [2, 256]");
@@ -552,12 +772,71 @@ Result<Eigen::AlignedBox3d> CommonFieldOfView(const std::vector<Camera>& cameras
   return best;
 }
 
+Result<Eigen::AlignedBox3d> SharedFieldOfView(const std::vector<Camera>& cameras, int min_views) {
+  if (cameras.empty()) return InvalidArgument("SharedFieldOfView: no cameras");
+  const int n = static_cast<int>(cameras.size());
+  if (min_views < 0 || min_views > n) {
+    return InvalidArgument("SharedFieldOfView: min_views " + std::to_string(min_views) +
+                           " is not in [0, " + std::to_string(n) + "]");
+  }
+  const int need = min_views == 0 ? n : min_views;
+  Vec3 centroid = Vec3::Zero();
+  for (const Camera& c : cameras) {
+    MOCAP_RETURN_IF_ERROR(c.Validate());
+    centroid += c.Centre();
+  }
+  centroid /= static_cast<double>(n);
+  // Camera spread bounds the region: beyond the farthest camera a floor column is behind some.
+  double spread = 0.01;
+  for (const Camera& c : cameras) {
+    spread = std::max(spread, (c.Centre() - centroid).head<2>().norm());
+  }
+  constexpr int kSteps = 50;    // columns per spread, each side of the centroid
+  constexpr int kHeights = 23;  // samples from 0 to kSharedFieldTop, every 0.1 m
+  const double step = spread / kSteps;
+  const int side = 2 * kSteps + 1;
+  std::vector<uint8_t> covered(static_cast<size_t>(side) * side, 0);
+#pragma omp parallel for schedule(static)
+  for (int a = 0; a < side; ++a) {
+    for (int b = 0; b < side; ++b) {
+      const double x = centroid.x() + (a - kSteps) * step, y = centroid.y() + (b - kSteps) * step;
+      bool ok = true;
+      for (int h = 0; h < kHeights && ok; ++h) {
+        const Vec3 p(x, y, kSharedFieldTop * h / (kHeights - 1));
+        int seen = 0;
+        for (const Camera& c : cameras) {
+          Eigen::Vector2d px;
+          if (c.Project(p, &px) && c.InImage(px)) ++seen;
+        }
+        ok = seen >= need;
+      }
+      covered[static_cast<size_t>(a) * side + b] = ok ? 1 : 0;
+    }
+  }
+  Eigen::AlignedBox3d box;
+  for (int a = 0; a < side; ++a) {
+    for (int b = 0; b < side; ++b) {
+      if (!covered[static_cast<size_t>(a) * side + b]) continue;
+      const double x = centroid.x() + (a - kSteps) * step, y = centroid.y() + (b - kSteps) * step;
+      box.extend(Vec3(x - 0.5 * step, y - 0.5 * step, 0.0));
+      box.extend(Vec3(x + 0.5 * step, y + 0.5 * step, kSharedFieldTop));
+    }
+  }
+  if (box.isEmpty()) {
+    return FailedPrecondition("SharedFieldOfView: no floor column up to " +
+                              std::to_string(kSharedFieldTop) + " m is seen by " +
+                              std::to_string(need) + " of the " + std::to_string(n) + " cameras");
+  }
+  return box;
+}
+
 Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
                                      const std::vector<cv::Mat>& masks,
                                      const VisualHullOptions& options) {
   const auto t_start = Clock::now();
   MOCAP_RETURN_IF_ERROR(options.Validate());
   MOCAP_RETURN_IF_ERROR(CheckInputs(cameras, masks));
+  MOCAP_RETURN_IF_ERROR(CheckMinViews(cameras, options));
   MOCAP_ASSIGN_OR_RETURN(const Lattice lattice, MakeLattice(cameras, options));
   HullResult result;
   result.dims = lattice.dims;
@@ -568,12 +847,14 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
   auto t = Clock::now();
   MOCAP_ASSIGN_OR_RETURN(std::vector<View> views, MakeViews(cameras, masks));
   int tolerance = options.tolerance;
+  int min_views = options.min_views;
   result.timings.distance_transforms = Seconds(t);
 
   // Carving; a tolerant carving may then find the views that disagree with the rest, drop them
   // and carve again strictly with the others.
   t = Clock::now();
-  CarveOutput carved = CarveAll(views, lattice, options.tolerance, options.top_block_cells);
+  CarveOutput carved =
+      CarveAll(views, lattice, options.tolerance, min_views, options.top_block_cells);
   if (options.reject_outlier_views && options.tolerance > 0 && carved.occupied > 0) {
     const std::vector<int> outliers = OutlierViews(views, lattice, carved, options.tolerance);
     if (!outliers.empty()) {
@@ -586,8 +867,10 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
         }
       }
       views = std::move(kept);
-      tolerance = options.tolerance - static_cast<int>(outliers.size());
-      CarveOutput again = CarveAll(views, lattice, tolerance, options.top_block_cells);
+      const int dropped = static_cast<int>(outliers.size());
+      tolerance = options.tolerance - dropped;
+      min_views = std::max(0, options.min_views - dropped);
+      CarveOutput again = CarveAll(views, lattice, tolerance, min_views, options.top_block_cells);
       for (size_t l = 0; l < again.tested.size(); ++l) again.tested[l] += carved.tested[l];
       carved = std::move(again);
     }
@@ -644,39 +927,37 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
   result.timings.grid = Seconds(t);
 
   t = Clock::now();
+  FilterComponents(views, lattice, options.surface, &grid, &result);
+  result.timings.components = Seconds(t);
+
+  t = Clock::now();
   const EdgeCrossingFn crossing = [&](const Vec3& a, const Vec3& b, double fa, double fb) {
-    if (fa == kIn || fa == kOut) fa = FieldAt(views, tolerance, kIn, a);
-    if (fb == kIn || fb == kOut) fb = FieldAt(views, tolerance, kIn, b);
+    if (fa == kIn || fa == kOut) fa = FieldAt(views, tolerance, min_views, kIn, a);
+    if (fb == kIn || fb == kOut) fb = FieldAt(views, tolerance, min_views, kIn, b);
     if ((fa < 0) == (fb < 0) || fa == fb) return 0.5;  // cannot happen with a consistent field
     return fa / (fa - fb);
   };
   TriMesh mesh = ExtractIsoSurface(grid, 0.0, crossing);
   result.timings.extract = Seconds(t);
 
-  t = Clock::now();
-  // Clean-up. Remeshing starts with the fast edge collapse, which keeps the components, so that
-  // the component filter runs on the reduced mesh; the extracted surface is closed by
-  // construction, and only a surface that lost that on the way goes to hole filling.
+  // Optional remeshing: the fast edge collapse first, then hole filling should the surface have
+  // lost its closure on the way, then isotropic remeshing. The extracted surface is already
+  // closed, 2-manifold and holds only the kept components.
   const HullSurfaceOptions& so = options.surface;
-  const bool remesh = so.target_edge_length > 0 && mesh.num_faces() > 0;
-  const double L = so.target_edge_length;
-  if (remesh) {
+  if (so.target_edge_length > 0 && mesh.num_faces() > 0) {
+    const double L = so.target_edge_length;
+    t = Clock::now();
     MOCAP_ASSIGN_OR_RETURN(mesh, CollapseShortEdges(mesh, 0.5 * L, 4.0 / 3.0 * L));
-  }
-  result.timings.remesh = Seconds(t);
-  t = Clock::now();
-  if (so.min_component_volume_fraction > 0) {
-    mesh = KeepLargestComponents(mesh, so.min_component_volume_fraction);
-  }
-  if (so.fill_holes && remesh && mesh.num_faces() > 0 && !IsClosed(mesh)) {
-    MOCAP_ASSIGN_OR_RETURN(mesh, FillHoles(mesh));
-  }
-  result.timings.cleanup = Seconds(t);
-  t = Clock::now();
-  if (remesh) {
+    result.timings.remesh = Seconds(t);
+    t = Clock::now();
+    if (so.fill_holes && mesh.num_faces() > 0 && !IsClosed(mesh)) {
+      MOCAP_ASSIGN_OR_RETURN(mesh, FillHoles(mesh));
+    }
+    result.timings.cleanup = Seconds(t);
+    t = Clock::now();
     MOCAP_ASSIGN_OR_RETURN(mesh, IsotropicRemesh(mesh, L, so.remesh_iterations));
+    result.timings.remesh += Seconds(t);
   }
-  result.timings.remesh += Seconds(t);
 
   result.mesh = std::move(mesh);
   result.volume = SignedVolume(result.mesh);
@@ -691,6 +972,7 @@ Result<DenseCarveResult> DenseCarve(const std::vector<Camera>& cameras,
   const auto t_start = Clock::now();
   MOCAP_RETURN_IF_ERROR(options.Validate());
   MOCAP_RETURN_IF_ERROR(CheckInputs(cameras, masks));
+  MOCAP_RETURN_IF_ERROR(CheckMinViews(cameras, options));
   MOCAP_ASSIGN_OR_RETURN(const Lattice l, MakeLattice(cameras, options));
   // The same per-view preparation as the hierarchy (only the foreground flags are read here).
   MOCAP_ASSIGN_OR_RETURN(const std::vector<View> views, MakeViews(cameras, masks));
@@ -704,7 +986,7 @@ Result<DenseCarveResult> DenseCarve(const std::vector<Camera>& cameras,
     for (int j = 0; j < l.dims[1]; ++j) {
       uint8_t* row = &r.occupied[k * plane + static_cast<int64_t>(j) * l.dims[0]];
       for (int i = 0; i < l.dims[0]; ++i) {
-        row[i] = OccupiedAt(views, options.tolerance, l.Point(i, j, k)) ? 1 : 0;
+        row[i] = OccupiedAt(views, options.tolerance, options.min_views, l.Point(i, j, k)) ? 1 : 0;
         count += row[i];
       }
     }

@@ -12,6 +12,7 @@
 #include "model/body_template.h"
 #include "model/mesh_cgal.h"
 #include "recon/camera/rig.h"
+#include "recon/hull/hull_stage.h"
 #include "recon/raycast/ray_caster.h"
 #include "recon/synth/procedural_motion.h"
 #include "recon/synth/renderer.h"
@@ -194,6 +195,168 @@ TEST(VisualHull, HierarchyOccupiesExactlyTheDenseCarving) {
   }
 }
 
+// A volume much larger than the rig's common view (the cameras stand on a 3 m circle): its
+// outer parts are seen by few cameras or none, where min_views decides. 2.5 cm cells keep the
+// dense reference (6 million points) fast.
+VisualHullOptions WideOptions() {
+  VisualHullOptions o;
+  o.working_volume = Eigen::AlignedBox3d(Vec3(-3, -3, 0), Vec3(3, 3, 2.6));
+  o.voxel_size = 0.025;
+  o.top_block_cells = 16;
+  o.reject_outlier_views = false;    // plain voting, as DenseCarve does
+  o.surface.target_edge_length = 0;  // only the carving matters here
+  o.surface.keep_most_agreed = false;
+  o.surface.min_component_volume_fraction = 0;
+  return o;
+}
+
+TEST(VisualHull, HierarchyOccupiesExactlyTheDenseCarvingWithMinViews) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.masks.size(), 8u);
+  // The subject's masks, and masks that are all foreground (every point that some view sees is
+  // inside it), where the requirement alone shapes the hull and the image borders decide.
+  std::vector<cv::Mat> full;
+  for (const cv::Mat& m : s.masks) full.push_back(cv::Mat(m.size(), CV_8UC1, cv::Scalar(255)));
+  std::vector<int64_t> occupied;
+  const std::vector<cv::Mat>* const mask_sets[] = {&s.masks, &full};
+  for (const std::vector<cv::Mat>* masks : mask_sets) {
+    for (int min_views : {0, 6, 8}) {
+      for (int tolerance : {0, 1}) {
+        VisualHullOptions o = WideOptions();
+        if (masks == &full) o.voxel_size = 0.05;  // most of the volume is occupied: coarser
+        o.min_views = min_views;
+        o.tolerance = tolerance;
+        auto hull = ComputeVisualHull(s.cameras, *masks, o);
+        auto dense = DenseCarve(s.cameras, *masks, o);
+        ASSERT_TRUE(hull.ok()) << hull.status().ToString();
+        ASSERT_TRUE(dense.ok()) << dense.status().ToString();
+        // The unseen and seen bounds of the blocks are conservative too: the same decision at
+        // every lattice point, so the same count (and the same components, which cover them all).
+        EXPECT_EQ(hull->occupied_cells, dense->occupied_cells)
+            << "min_views " << min_views << " tolerance " << tolerance;
+        int64_t in_components = 0;
+        for (const HullComponent& c : hull->components) in_components += c.cells;
+        EXPECT_EQ(in_components, hull->occupied_cells);
+        occupied.push_back(dense->occupied_cells);
+      }
+    }
+  }
+  // On the subject's masks every point that few views see is carved by one of them anyway
+  // (4909 points either way). On full masks the requirement alone decides: every point of the
+  // volume without it, then fewer and fewer with 6 and 8 views.
+  EXPECT_GT(occupied[0], 1000);
+  EXPECT_EQ(occupied[6], 120LL * 120 * 52);
+  EXPECT_LT(occupied[8], occupied[6]);
+  EXPECT_LT(occupied[10], occupied[8]);
+  EXPECT_GT(occupied[10], 10000);
+}
+
+// Draws the silhouette of a sphere (centre, radius in metres) into a mask: the convex hull of
+// the projections of points on it.
+void DrawSphere(const Camera& cam, const Vec3& centre, double radius, cv::Mat* mask) {
+  std::vector<cv::Point> pts;
+  for (int a = 0; a < 24; ++a) {
+    for (int b = 0; b <= 12; ++b) {
+      const double th = 2 * M_PI * a / 24, ph = M_PI * b / 12;
+      const Vec3 p = centre + radius * Vec3(std::sin(ph) * std::cos(th),
+                                            std::sin(ph) * std::sin(th), std::cos(ph));
+      Eigen::Vector2d px;
+      if (cam.Project(p, &px)) pts.emplace_back(std::lround(px.x()), std::lround(px.y()));
+    }
+  }
+  std::vector<cv::Point> hull;
+  cv::convexHull(pts, hull);
+  cv::fillConvexPoly(*mask, hull, cv::Scalar(255));
+}
+
+TEST(VisualHull, KeepsTheComponentThatTheMostViewsAgreeOn) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.masks.size(), 8u);
+  // A ghost: a ball in a corner of the volume, away from the subject, on the masks of 6 of the
+  // 8 cameras. With tolerance 2 it survives the carving, but only 6 views agree with it.
+  const Vec3 ball(0.75, 0.75, 1.9);
+  std::vector<cv::Mat> masks = s.masks;
+  for (int c = 2; c < 8; ++c) {
+    masks[c] = s.masks[c].clone();
+    DrawSphere(s.cameras[c], ball, 0.1, &masks[c]);
+  }
+  VisualHullOptions o = TestOptions();
+  o.tolerance = 2;
+  o.reject_outlier_views = false;
+  o.surface.min_component_volume_fraction = 0.01;  // the ball holds 4% of the body's volume
+  auto hull = ComputeVisualHull(s.cameras, masks, o);
+  ASSERT_TRUE(hull.ok()) << hull.status().ToString();
+  // Closed and 2-manifold; not checked for outward orientation, since a tolerant hull may hold
+  // a cavity (points that more than `tolerance` views carve, enclosed by points that fewer do),
+  // whose surface rightly faces inwards.
+  ASSERT_GT(hull->mesh.num_faces(), 0);
+  EXPECT_TRUE(IsClosed(hull->mesh));
+  EXPECT_TRUE(IsTwoManifold(hull->mesh));
+  const HullComponent* ghost = nullptr;
+  const HullComponent* body = nullptr;
+  for (const HullComponent& c : hull->components) {
+    if (c.box.contains(ball)) ghost = &c;
+    if (c.box.contains(Vec3(s.truth.V.colwise().mean().transpose()))) body = &c;
+  }
+  ASSERT_NE(ghost, nullptr);
+  ASSERT_NE(body, nullptr);
+  EXPECT_EQ(ghost->views_agreeing, 6);
+  EXPECT_FALSE(ghost->kept);
+  EXPECT_EQ(body->views_agreeing, 8);
+  EXPECT_TRUE(body->kept);
+  // The ball's hull is its 6 cones (from 4 to 5 times the ball's 4.2 L at this rig).
+  EXPECT_GT(ghost->volume, 4.0 / 3.0 * M_PI * 0.1 * 0.1 * 0.1);
+  // No vertex of the surface is near the ball; its volume alone (above 1% of the body's) would
+  // have kept it.
+  auto near_ball = [&](const TriMesh& mesh) {
+    int n = 0;
+    for (int i = 0; i < mesh.num_vertices(); ++i) {
+      n += ghost->box.contains(Vec3(mesh.V.row(i).transpose())) ? 1 : 0;
+    }
+    return n;
+  };
+  EXPECT_EQ(near_ball(hull->mesh), 0);
+  o.surface.keep_most_agreed = false;
+  auto both = ComputeVisualHull(s.cameras, masks, o);
+  ASSERT_TRUE(both.ok()) << both.status().ToString();
+  EXPECT_GT(near_ball(both->mesh), 100);
+}
+
+TEST(VisualHull, SharedFieldOfViewHoldsTheSubjectAndGrowsWithFewerViews) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.cameras.size(), 8u);
+  auto all = SharedFieldOfView(s.cameras, 8);
+  auto same = SharedFieldOfView(s.cameras, 0);
+  auto some = SharedFieldOfView(s.cameras, 4);
+  ASSERT_TRUE(all.ok()) << all.status().ToString();
+  ASSERT_TRUE(same.ok() && some.ok());
+  EXPECT_TRUE(all->isApprox(*same));
+  EXPECT_EQ(all->min().z(), 0.0);
+  EXPECT_EQ(all->max().z(), kSharedFieldTop);
+  EXPECT_TRUE(some->contains(*all));
+  EXPECT_GT(some->sizes().x(), all->sizes().x() + 0.1);
+  // The floor's centre column is seen by all: the ring's centre.
+  for (const Camera& c : s.cameras) {
+    for (double z : {0.0, 1.0, 2.2}) {
+      Eigen::Vector2d px;
+      EXPECT_TRUE(c.Project(Vec3(0, 0, z), &px) && c.InImage(px)) << c.name;
+    }
+  }
+  // It holds the subject (soles a few millimetres into the floor).
+  const Eigen::AlignedBox3d slack(all->min() - Vec3::Constant(0.01), all->max());
+  for (int i = 0; i < s.truth.num_vertices(); ++i) {
+    ASSERT_TRUE(slack.contains(Vec3(s.truth.V.row(i).transpose()))) << "vertex " << i;
+  }
+  // The stage's choice for this ring: all 8 views, as the strict intersection always did.
+  auto chosen = ChooseMinViews(s.cameras);
+  ASSERT_TRUE(chosen.ok()) << chosen.status().ToString();
+  EXPECT_EQ(*chosen, 8);
+  std::printf("shared field of 8 views: %.2f x %.2f m, of 4: %.2f x %.2f m\n", all->sizes().x(),
+              all->sizes().y(), some->sizes().x(), some->sizes().y());
+  EXPECT_FALSE(SharedFieldOfView(s.cameras, 9).ok());
+  EXPECT_FALSE(SharedFieldOfView({}, 1).ok());
+}
+
 TEST(VisualHull, ToleranceOneSurvivesAViewWithAnErasedLimb) {
   const Scene& s = GetScene();
   ASSERT_EQ(s.masks.size(), 8u);
@@ -323,6 +486,14 @@ TEST(VisualHull, RejectsBadInputsNamingThem) {
   o = TestOptions();
   o.tolerance = -1;
   EXPECT_FALSE(o.Validate().ok());
+  o = TestOptions();
+  o.min_views = -1;
+  EXPECT_NE(o.Validate().message().find("min_views"), std::string::npos);
+  o.min_views = 9;  // valid on its own, but more than the 8 cameras
+  ASSERT_TRUE(o.Validate().ok());
+  r = ComputeVisualHull(s.cameras, s.masks, o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("min_views"), std::string::npos) << r.status().ToString();
   o = TestOptions();
   o.top_block_cells = 24;
   EXPECT_NE(o.Validate().message().find("top_block_cells"), std::string::npos);

@@ -61,12 +61,12 @@ VisualHullOptions BenchmarkOptions() {
   return o;
 }
 
-// Arg: 1 = the full surface (collapse + isotropic remeshing), 0 = the marching-tetrahedra
-// surface as extracted.
+// Arg: 1 = the surface remeshed to 1 cm edges (collapse + isotropic remeshing), 0 = the
+// marching-tetrahedra surface as extracted (the default).
 void BM_VisualHull(benchmark::State& state) {
   const Scene& s = GetScene();
   VisualHullOptions o = BenchmarkOptions();
-  if (state.range(0) == 0) o.surface.target_edge_length = 0;
+  o.surface.target_edge_length = state.range(0) == 0 ? 0.0 : 0.01;
   HullTimings sum;
   double tested = 0, occupied = 0, faces = 0;
   std::vector<double> per_level;
@@ -81,6 +81,7 @@ void BM_VisualHull(benchmark::State& state) {
     sum.distance_transforms += t.distance_transforms;
     sum.carve += t.carve;
     sum.grid += t.grid;
+    sum.components += t.components;
     sum.extract += t.extract;
     sum.cleanup += t.cleanup;
     sum.remesh += t.remesh;
@@ -99,6 +100,7 @@ void BM_VisualHull(benchmark::State& state) {
   state.counters["dt_ms"] = sum.distance_transforms * ms;
   state.counters["carve_ms"] = sum.carve * ms;
   state.counters["grid_ms"] = sum.grid * ms;
+  state.counters["components_ms"] = sum.components * ms;
   state.counters["extract_ms"] = sum.extract * ms;
   state.counters["cleanup_ms"] = sum.cleanup * ms;
   state.counters["remesh_ms"] = sum.remesh * ms;

@@ -27,16 +27,36 @@ void AddHullCommand(CLI::App& app, Context& context) {
   cmd->add_option("--tolerance", opts->hull.tolerance,
                   "a cell survives when inside N-K of the N views that see it")
       ->capture_default_str();
+  cmd->add_option("--min-views", opts->hull.min_views,
+                  "a cell seen by fewer views is empty; 0: the most views whose shared field of "
+                  "view holds a person")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_option("--masks-from", *masks_from,
                   "masks: the capture's masks/; images: silhouettes from the images; auto: masks/ "
                   "when present")
       ->check(CLI::IsMember({"auto", "masks", "images"}))
       ->capture_default_str();
-  cmd->add_option("--volume", *volume,
-                  "working volume x0,y0,z0,x1,y1,z1 (m); default: the cameras' common view");
-  cmd->add_option("--edge", opts->hull.surface.target_edge_length, "surface edge length (m)")
+  auto* mask_close =
+      cmd->add_option("--mask-close", opts->silhouettes.learned.clean.close_radius,
+                      "with silhouettes from the images: radius of the closing that bridges cracks "
+                      "in them (px)")
+          ->check(CLI::NonNegativeNumber)
+          ->capture_default_str();
+  auto* mask_holes =
+      cmd->add_option(
+             "--mask-holes", opts->silhouettes.learned.clean.max_hole_fraction,
+             "with silhouettes from the images: fill holes up to this fraction of the mask")
+          ->check(CLI::Range(0.0, 1.0))
+          ->capture_default_str();
+  cmd->add_option(
+      "--volume", *volume,
+      "working volume x0,y0,z0,x1,y1,z1 (m); default: the floor region seen by --min-views "
+      "cameras");
+  cmd->add_option("--edge", opts->hull.surface.target_edge_length,
+                  "remeshed surface edge length (m); 0: the carved surface as it is")
       ->capture_default_str();
-  cmd->callback([flags, opts, out, masks_from, volume, &context] {
+  cmd->callback([flags, opts, out, masks_from, volume, mask_close, mask_holes, &context] {
     auto co = ToCaptureOptions(*flags);
     if (!co.ok()) {
       std::cerr << "mocap hull: " << co.status().message() << "\n";
@@ -44,6 +64,13 @@ void AddHullCommand(CLI::App& app, Context& context) {
       return;
     }
     HullStageOptions o = *opts;
+    // The mask flags apply to both kinds of silhouettes.
+    if (mask_close->count() > 0) {
+      o.silhouettes.plate.close_radius = o.silhouettes.learned.clean.close_radius;
+    }
+    if (mask_holes->count() > 0) {
+      o.silhouettes.plate.max_hole_fraction = o.silhouettes.learned.clean.max_hole_fraction;
+    }
     o.masks_from = *masks_from == "masks"    ? MaskSource::kMasks
                    : *masks_from == "images" ? MaskSource::kImages
                                              : MaskSource::kAuto;
@@ -81,13 +108,19 @@ void AddHullCommand(CLI::App& app, Context& context) {
       context.exit_code = report.status().code() == StatusCode::kCancelled ? 130 : 1;
       return;
     }
-    std::printf("%7s %9s %9s %10s %9s %6s %11s\n", "frame", "masks ms", "hull ms", "volume L",
-                "height m", "parts", "min IoU");
+    std::printf("min views %d, working volume (%.2f, %.2f, %.2f) - (%.2f, %.2f, %.2f) m\n",
+                report->min_views, report->working_volume.min().x(),
+                report->working_volume.min().y(), report->working_volume.min().z(),
+                report->working_volume.max().x(), report->working_volume.max().y(),
+                report->working_volume.max().z());
+    std::printf("%7s %9s %9s %10s %9s %6s %8s %11s\n", "frame", "masks ms", "hull ms", "volume L",
+                "height m", "parts", "dropped", "min IoU");
     for (const auto& f : report->frames) {
       const double min_iou =
           f.view_iou.empty() ? 0.0 : *std::min_element(f.view_iou.begin(), f.view_iou.end());
-      std::printf("%7d %9.1f %9.1f %10.1f %9.3f %6d %11.4f\n", f.frame, 1000 * f.seconds_masks,
-                  1000 * f.seconds_hull, 1000 * f.volume, f.height, f.components, min_iou);
+      const int dropped = static_cast<int>(f.components_found.size()) - f.components;
+      std::printf("%7d %9.1f %9.1f %10.1f %9.3f %6d %8d %11.4f\n", f.frame, 1000 * f.seconds_masks,
+                  1000 * f.seconds_hull, 1000 * f.volume, f.height, f.components, dropped, min_iou);
     }
     std::printf("wrote %s/hulls and %s/report.json (%.1f s)\n", out->c_str(), out->c_str(),
                 report->seconds);

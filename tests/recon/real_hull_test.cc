@@ -1,0 +1,102 @@
+// The hull stage on real video: the Pose2Sim four-camera demo (one person walking, a bystander
+// at the edge of the room, no background plates), with silhouettes from the learned background
+// model. Skipped when the third-party data is absent.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <string>
+#include <system_error>
+
+#include "recon/camera/calibration_import.h"
+#include "recon/camera/calibration_io.h"
+#include "recon/capture/capture.h"
+#include "recon/hull/hull_stage.h"
+#include "tests/support/test_data.h"
+
+namespace mocap {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr char kDemo[] = "pose2sim-demo/Demo_SinglePerson";
+
+// A capture folder in the build tree for the demo: its calibration converted, its videos linked.
+Result<fs::path> MakeDemoCapture(const fs::path& calib, const fs::path& videos) {
+  QualisysReadOptions qo;
+  qo.video_dir = videos;
+  MOCAP_ASSIGN_OR_RETURN(const std::vector<Camera> cameras, ReadQualisysCalibration(calib, qo));
+  const fs::path dir = testing::ScratchDir("real_hull_capture");
+  MOCAP_RETURN_IF_ERROR(WriteEasyMocapCalibration(cameras, dir / "intri.yml", dir / "extri.yml"));
+  std::error_code ec;
+  fs::create_directories(dir / "videos", ec);
+  for (const Camera& c : cameras) {
+    fs::create_symlink(videos / (c.name + ".mp4"), dir / "videos" / (c.name + ".mp4"), ec);
+    if (ec) return Internal("cannot link the video of camera " + c.name + ": " + ec.message());
+  }
+  return dir;
+}
+
+TEST(RealHull, OnePersonOfHumanSizeInTheDemo) {
+  MOCAP_REQUIRE_SHARED_FILE(calib, std::string(kDemo) + "/calibration/Calib.qca.txt");
+  MOCAP_REQUIRE_SHARED_FILE(video, std::string(kDemo) + "/videos/cam01.mp4");
+  auto dir = MakeDemoCapture(calib, video.parent_path());
+  ASSERT_TRUE(dir.ok()) << dir.status().ToString();
+  // Every 10th of the 100 frames: the background is learned from these 10, which the walk
+  // spreads over the room, and 10 hulls at 1 cm keep the test within ~30 s.
+  CaptureOptions co;
+  co.frame_step = 10;
+  auto capture = Capture::Open(*dir, co);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  ASSERT_EQ(capture->num_cameras(), 4);
+
+  HullStageOptions o;
+  o.masks_from = MaskSource::kImages;
+  // The person is about 900 px tall in these 1080 x 1920 views: a closing of 10 px (about 2 cm
+  // on the person) bridges the cracks that the learned model leaves where the clothes match the
+  // floor, and holes up to 30% of the mask (the torso's inside) are filled.
+  o.silhouettes.learned.clean.close_radius = 10;
+  o.silhouettes.learned.clean.max_hole_fraction = 0.3;
+  o.hull.voxel_size = 0.01;
+  o.write_meshes = false;
+  const fs::path out = testing::ScratchDir("real_hull_out");
+  auto report = WriteHulls(*capture, o, out, {});
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  // The rig's common view of all four cameras is too small for a person: 3 of 4 are required.
+  EXPECT_EQ(report->min_views, 3);
+  EXPECT_GE(report->working_volume.sizes().x(), kPersonFootprint);
+  EXPECT_GE(report->working_volume.sizes().y(), kPersonFootprint);
+  EXPECT_TRUE(fs::exists(out / "report.json"));
+  ASSERT_EQ(report->frames.size(), 10u);
+
+  int whole = 0, bystander_dropped = 0;
+  std::printf("%6s %9s %8s %6s %8s\n", "frame", "volume L", "height", "parts", "dropped");
+  for (const HullFrameReport& f : report->frames) {
+    int dropped_by_views = 0;
+    for (const HullComponent& c : f.components_found) {
+      if (!c.kept && c.views_agreeing < 4 && c.volume > 0.001) ++dropped_by_views;
+    }
+    std::printf("%6d %9.1f %8.3f %6d %8d\n", f.frame, 1e3 * f.volume, f.height, f.components,
+                static_cast<int>(f.components_found.size()) - f.components);
+    // The top of the hull is the top of the head above the floor: 1.4-2.0 m for an adult, in
+    // every frame (the head is seen well in all views; at 1 cm no further slack is needed).
+    EXPECT_GE(f.height, 1.4) << "frame " << f.frame;
+    EXPECT_LE(f.height, 2.0) << "frame " << f.frame;
+    // One component of a person's size. The body itself is 60-80 L, but the hull of four views
+    // is an outer bound of it, up to about twice its volume where the views are far apart (and
+    // the learned masks lose parts where the clothes match the floor), so 40-200 L.
+    if (f.components == 1 && f.volume >= 0.040 && f.volume <= 0.200) ++whole;
+    // A part of the volume of at least a litre that fewer than all four views agree on: the
+    // bystander at the room's edge, or a ghost of the cones.
+    if (dropped_by_views > 0) ++bystander_dropped;
+  }
+  // Measured with the learned silhouettes of this capture: the frames from 40 to 70 give one
+  // person-sized component; before that the masks split the person (two to eight parts that every
+  // view agrees on), and after it they grow large false regions in two views (260-320 L). At
+  // least 4 of 10 frames are required, and the bystander (seen by 3 cameras) is dropped in most.
+  EXPECT_GE(whole, 4);
+  EXPECT_GE(bystander_dropped, 7);
+}
+
+}  // namespace
+}  // namespace mocap
