@@ -24,11 +24,19 @@ mocap_add_library(mocap_recon
     # silhouette/: background differencing, learned background models, mask cleaning
     silhouette/silhouette.cc
     silhouette/silhouette_stage.cc
+    # fit/: silhouette scoring, overlays, pose refinement, pose from nothing, the subject's shape
+    fit/silhouette_score.cc
+    fit/overlay.cc
+    fit/pose_refine.cc
+    fit/pose_init.cc
+    fit/shape_fit.cc
+    fit/fit_stage.cc
   PUBLIC_DEPS
     mocap_model
     mocap::opencv
     OpenMP::OpenMP_CXX
   PRIVATE_DEPS
     mocap::embree
+    Ceres::ceres
     nlohmann_json::nlohmann_json
 )

@@ -7,6 +7,7 @@ mocap_add_executable(mocap
     mocap/capture_flags.cc
     mocap/silhouettes_command.cc
     mocap/hull_command.cc
+    mocap/fit_command.cc
     mocap/terminal_progress.cc
   DEPS
     mocap_recon
@@ -26,4 +27,8 @@ if(MOCAP_BUILD_BENCHMARKS)
     SOURCES benchmarks/hull_benchmark.cc
     DEPS mocap_recon benchmark::benchmark)
   target_include_directories(hull_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
+  mocap_add_executable(fit_benchmark
+    SOURCES benchmarks/fit_benchmark.cc
+    DEPS mocap_recon benchmark::benchmark)
+  target_include_directories(fit_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
 endif()

@@ -20,5 +20,6 @@ void AddDemoCommand(CLI::App& app, Context& context);
 void AddConvertCalibCommand(CLI::App& app, Context& context);
 void AddSilhouettesCommand(CLI::App& app, Context& context);
 void AddHullCommand(CLI::App& app, Context& context);
+void AddFitCommand(CLI::App& app, Context& context);
 
 }  // namespace mocap::cli

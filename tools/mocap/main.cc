@@ -26,6 +26,7 @@ int Run(int argc, char** argv) {
   mocap::cli::AddConvertCalibCommand(app, context);
   mocap::cli::AddSilhouettesCommand(app, context);
   mocap::cli::AddHullCommand(app, context);
+  mocap::cli::AddFitCommand(app, context);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

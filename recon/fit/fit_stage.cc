@@ -1,0 +1,454 @@
+#include "recon/fit/fit_stage.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <limits>
+#include <memory>
+#include <utility>
+
+#include <Eigen/Eigenvalues>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "model/body_template.h"
+#include "model/gltf_io.h"
+#include "model/kinematics.h"
+#include "model/mesh_io.h"
+#include "model/shape_deform.h"
+#include "recon/fit/overlay.h"
+#include "recon/raycast/ray_caster.h"
+
+namespace mocap {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using json = nlohmann::json;
+
+double Seconds(Clock::time_point since) {
+  return std::chrono::duration<double>(Clock::now() - since).count();
+}
+
+// One candidate frame: masks, hull and what the selection looks at.
+struct CandidateFrame {
+  int k = 0;      // capture position
+  int frame = 0;  // capture frame number
+  std::vector<cv::Mat> masks;
+  HullResult hull;
+  std::unique_ptr<RayCaster> caster;
+  std::unique_ptr<SilhouetteTarget> target;
+  Eigen::VectorXd descriptor;
+  double height = 0;
+  bool usable = false;
+  std::string why_not;
+};
+
+// The top of the body above the floor plane (m).
+double HeightAboveFloor(const TriMesh& mesh, const Eigen::Vector4d& floor) {
+  double top = -std::numeric_limits<double>::infinity();
+  for (int i = 0; i < mesh.V.rows(); ++i) {
+    top = std::max(top, floor.head<3>().dot(mesh.V.row(i).transpose()) + floor[3]);
+  }
+  return top;
+}
+
+// A heading-invariant description of the hull's shape: its height, volume, and in each of
+// kHeightBins slices from the floor to the top the 90th percentile of the vertices' horizontal
+// distance from the hull's vertical axis (arms out, a leg raised, a crouch change it).
+constexpr int kHeightBins = 10;
+
+Eigen::VectorXd HullDescriptor(const TriMesh& mesh, const Eigen::Vector4d& floor, double height,
+                               double volume) {
+  const Vec3 up = floor.head<3>();
+  const Vec3 mean = mesh.V.colwise().mean().transpose();
+  std::vector<std::vector<double>> radii(kHeightBins);
+  for (int i = 0; i < mesh.V.rows(); ++i) {
+    const Vec3 p = mesh.V.row(i).transpose();
+    const double h = up.dot(p) + floor[3];
+    const int bin =
+        std::clamp(static_cast<int>(h / std::max(height, 1e-3) * kHeightBins), 0, kHeightBins - 1);
+    const Vec3 d = p - mean;
+    radii[bin].push_back((d - up.dot(d) * up).norm());
+  }
+  Eigen::VectorXd desc(kHeightBins + 2);
+  for (int b = 0; b < kHeightBins; ++b) {
+    std::vector<double>& r = radii[b];
+    if (r.empty()) {
+      desc[b] = 0;
+      continue;
+    }
+    const size_t k = static_cast<size_t>(0.9 * (r.size() - 1));
+    std::nth_element(r.begin(), r.begin() + k, r.end());
+    desc[b] = r[k];
+  }
+  desc[kHeightBins] = height;
+  desc[kHeightBins + 1] = std::cbrt(volume);
+  return desc;
+}
+
+std::string FrameName(int frame) {
+  char buf[16];
+  std::snprintf(buf, sizeof(buf), "%06d", frame);
+  return buf;
+}
+
+json ScoreJson(const SilhouetteScore& s, const std::vector<std::string>& cameras) {
+  json views = json::object();
+  for (size_t v = 0; v < s.view_iou.size() && v < cameras.size(); ++v) {
+    views[cameras[v]] = {{"iou", s.view_iou[v]},
+                         {"contour_distance_px", s.view_contour_distance[v]}};
+  }
+  return {{"mean_iou", s.mean_iou},
+          {"min_iou", s.min_iou},
+          {"mean_contour_distance_px", s.mean_contour_distance},
+          {"views", views}};
+}
+
+Status WriteText(const fs::path& path, const std::string& text) {
+  const fs::path tmp = path.string() + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary);
+    if (!out) return Internal(tmp.string() + ": cannot open for writing");
+    out << text;
+    if (!out) return Internal(tmp.string() + ": write failed");
+  }
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  if (ec) return Internal(path.string() + ": cannot rename into place: " + ec.message());
+  return Status::Ok();
+}
+
+}  // namespace
+
+FitStageOptions::FitStageOptions() {
+  hull.voxel_size = 0.01;
+  hull.surface.target_edge_length = 0;
+}
+
+Status FitStageOptions::Validate() const {
+  if (fit_frames < 1) return InvalidArgument("fit: fit_frames must be >= 1");
+  if (candidate_frames < fit_frames) {
+    return InvalidArgument("fit: candidate_frames must be >= fit_frames");
+  }
+  if (!(min_volume > 0 && max_volume > min_volume)) {
+    return InvalidArgument("fit: need 0 < min_volume < max_volume (m^3)");
+  }
+  MOCAP_RETURN_IF_ERROR(silhouettes.Validate().WithContext("fit"));
+  MOCAP_RETURN_IF_ERROR(init.Validate().WithContext("fit"));
+  MOCAP_RETURN_IF_ERROR(shape.Validate().WithContext("fit"));
+  VisualHullOptions h = hull;
+  return h.Validate().WithContext("fit: hull");
+}
+
+Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& options,
+                              const fs::path& out_dir, const Progress& progress) {
+  const auto t0 = Clock::now();
+  MOCAP_RETURN_IF_ERROR(options.Validate());
+  if (capture.num_frames() == 0) return InvalidArgument("fit: the capture has no frames");
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) return Internal(out_dir.string() + ": cannot create folder: " + ec.message());
+  if (options.write_overlays) {
+    fs::create_directories(out_dir / "overlays", ec);
+    if (ec) return Internal((out_dir / "overlays").string() + ": cannot create: " + ec.message());
+  }
+  const std::vector<Camera>& cameras = capture.cameras();
+  FitStageReport report;
+  report.cameras = capture.camera_names();
+
+  // Masks and hulls of the candidate frames.
+  const bool use_masks = options.masks_from == MaskSource::kMasks ||
+                         (options.masks_from == MaskSource::kAuto && capture.has_masks());
+  if (options.masks_from == MaskSource::kMasks && !capture.has_masks()) {
+    return FailedPrecondition("fit: --masks-from masks, but " + capture.dir().string() +
+                              " has no masks/ folder");
+  }
+  std::unique_ptr<SilhouetteSource> silhouettes;
+  if (!use_masks) {
+    MOCAP_ASSIGN_OR_RETURN(silhouettes,
+                           SilhouetteSource::Create(capture, options.silhouettes, progress));
+  }
+  VisualHullOptions hull_options = options.hull;
+  if (hull_options.min_views == 0) {
+    MOCAP_ASSIGN_OR_RETURN(hull_options.min_views, ChooseMinViews(cameras));
+  }
+  if (hull_options.working_volume.isEmpty()) {
+    MOCAP_ASSIGN_OR_RETURN(hull_options.working_volume,
+                           SharedFieldOfView(cameras, hull_options.min_views));
+  }
+  const auto t_hulls = Clock::now();
+  const int n = capture.num_frames();
+  const int num_candidates = std::min(n, options.candidate_frames);
+  std::vector<CandidateFrame> candidates(num_candidates);
+  for (int i = 0; i < num_candidates; ++i) {
+    if (progress.Cancelled()) return Cancelled("fit: cancelled");
+    CandidateFrame& c = candidates[i];
+    c.k = num_candidates > 1
+              ? static_cast<int>(static_cast<long>(i) * (n - 1) / (num_candidates - 1))
+              : 0;
+    c.frame = capture.frame_index(c.k);
+    report.candidate_frames.push_back(c.frame);
+    for (int cam = 0; cam < capture.num_cameras(); ++cam) {
+      cv::Mat mask;
+      if (use_masks) {
+        // A capture's own masks may carry speckle and pinholes, which the hull ignores but the
+        // silhouette agreement would not: the same clean-up as computed silhouettes get.
+        MOCAP_ASSIGN_OR_RETURN(const cv::Mat raw, capture.Mask(cam, c.k));
+        mask = CleanMask(raw, options.silhouettes.plate);
+        if (mask.empty()) {
+          return Internal("fit: camera " + cameras[cam].name + ", frame " +
+                          std::to_string(c.frame) + ": the mask could not be cleaned");
+        }
+      } else {
+        MOCAP_ASSIGN_OR_RETURN(mask, silhouettes->Mask(cam, c.k));
+      }
+      c.masks.push_back(mask);
+    }
+    auto hull = ComputeVisualHull(cameras, c.masks, hull_options);
+    if (!hull.ok()) return hull.status().WithContext("fit: frame " + std::to_string(c.frame));
+    c.hull = std::move(hull).value();
+    progress.Report("hulls", static_cast<double>(i + 1) / num_candidates,
+                    "frame " + std::to_string(c.frame));
+    if (c.hull.mesh.V.rows() == 0) {
+      c.why_not = "no hull";
+      continue;
+    }
+    if (c.hull.volume < options.min_volume || c.hull.volume > options.max_volume) {
+      c.why_not = "hull volume " + std::to_string(c.hull.volume * 1000) + " L";
+      continue;
+    }
+    c.height = HeightAboveFloor(c.hull.mesh, capture.floor_plane());
+    c.descriptor = HullDescriptor(c.hull.mesh, capture.floor_plane(), c.height, c.hull.volume);
+    c.usable = true;
+  }
+  report.seconds_hulls = Seconds(t_hulls);
+
+  // Fit frames: farthest-point sampling of the normalised descriptors from the tallest hull.
+  std::vector<int> usable;
+  for (int i = 0; i < num_candidates; ++i) {
+    if (candidates[i].usable) usable.push_back(i);
+  }
+  if (usable.empty()) {
+    std::string why;
+    for (const CandidateFrame& c : candidates) {
+      if (why.size() < 200) why += " frame " + std::to_string(c.frame) + ": " + c.why_not + ";";
+    }
+    return FailedPrecondition("fit: no frame has a hull of one person's volume (" +
+                              std::to_string(options.min_volume * 1000) + " to " +
+                              std::to_string(options.max_volume * 1000) + " L):" + why);
+  }
+  const int desc_size = candidates[usable.front()].descriptor.size();
+  Eigen::VectorXd scale = Eigen::VectorXd::Zero(desc_size);
+  {
+    Eigen::VectorXd mean = Eigen::VectorXd::Zero(desc_size);
+    for (const int i : usable) mean += candidates[i].descriptor;
+    mean /= usable.size();
+    for (const int i : usable) scale += (candidates[i].descriptor - mean).cwiseAbs2();
+    scale = (scale / usable.size()).cwiseSqrt().cwiseMax(1e-3);
+  }
+  std::vector<int> chosen;
+  {
+    int tallest = usable.front();
+    for (const int i : usable) {
+      if (candidates[i].height > candidates[tallest].height) tallest = i;
+    }
+    report.stature_estimate = candidates[tallest].height;
+    chosen.push_back(tallest);
+    std::vector<double> nearest(num_candidates, std::numeric_limits<double>::infinity());
+    while (static_cast<int>(chosen.size()) < std::min<int>(options.fit_frames, usable.size())) {
+      const int last = chosen.back();
+      int best = -1;
+      for (const int i : usable) {
+        const double d =
+            (candidates[i].descriptor - candidates[last].descriptor).cwiseQuotient(scale).norm();
+        nearest[i] = std::min(nearest[i], d);
+        if (std::find(chosen.begin(), chosen.end(), i) != chosen.end()) continue;
+        // Neighbours of a chosen frame are nearly the same pose; skip them while others remain.
+        const bool adjacent =
+            std::any_of(chosen.begin(), chosen.end(), [&](int c) { return std::abs(c - i) <= 1; });
+        if (adjacent && static_cast<int>(usable.size()) >= 3 * options.fit_frames) continue;
+        if (best < 0 || nearest[i] > nearest[best]) best = i;
+      }
+      if (best < 0) break;
+      chosen.push_back(best);
+    }
+    std::sort(chosen.begin(), chosen.end());
+  }
+  for (const int i : chosen) {
+    CandidateFrame& c = candidates[i];
+    MOCAP_ASSIGN_OR_RETURN(c.caster, RayCaster::Create(c.hull.mesh));
+    MOCAP_ASSIGN_OR_RETURN(SilhouetteTarget target, SilhouetteTarget::Create(cameras, c.masks));
+    c.target = std::make_unique<SilhouetteTarget>(std::move(target));
+  }
+
+  // The template, and the template at the estimated stature.
+  const ShapeParams base_shape;
+  MOCAP_ASSIGN_OR_RETURN(const BodyModel base, MakeTemplateBody(base_shape));
+  MOCAP_ASSIGN_OR_RETURN(const BodyReshaper reshaper, BodyReshaper::Create(base, base_shape));
+  ShapeParams initial_shape;
+  initial_shape.stature = std::clamp(report.stature_estimate, 1.2, 2.3);
+  MOCAP_ASSIGN_OR_RETURN(const BodyModel initial_body, reshaper.Reshape(initial_shape));
+
+  // Pose from nothing in every fit frame.
+  const auto t_init = Clock::now();
+  std::vector<ShapeFitFrame> fit_frames;
+  std::vector<FitFrameReport> frame_reports;
+  for (size_t j = 0; j < chosen.size(); ++j) {
+    if (progress.Cancelled()) return Cancelled("fit: cancelled");
+    const CandidateFrame& c = candidates[chosen[j]];
+    PoseInitData data;
+    data.hull = &c.hull.mesh;
+    data.hull_caster = c.caster.get();
+    data.target = c.target.get();
+    auto found = InitialisePose(initial_body, data, options.init);
+    if (!found.ok()) return found.status().WithContext("fit: frame " + std::to_string(c.frame));
+    ShapeFitFrame f;
+    f.frame = c.frame;
+    f.hull = &c.hull.mesh;
+    f.hull_caster = c.caster.get();
+    f.target = c.target.get();
+    f.q = found->q;
+    fit_frames.push_back(f);
+    FitFrameReport fr;
+    fr.frame = c.frame;
+    fr.q = found->q;
+    fr.score = found->score;
+    fr.init_seconds = found->seconds;
+    fr.init_source = found->source;
+    fr.hull_volume = c.hull.volume;
+    fr.hull_height = c.height;
+    fr.refinement = found->refinement;
+    frame_reports.push_back(std::move(fr));
+    progress.Report(
+        "pose", static_cast<double>(j + 1) / chosen.size(),
+        "frame " + std::to_string(c.frame) + ": mean IoU " + std::to_string(found->score.mean_iou));
+  }
+  report.seconds_init = Seconds(t_init);
+
+  // The subject's shape.
+  const auto t_shape = Clock::now();
+  if (options.personalise) {
+    progress.Report("shape", 0.0, std::to_string(fit_frames.size()) + " frames");
+    MOCAP_ASSIGN_OR_RETURN(ShapeFitResult shape,
+                           FitShape(base, base_shape, initial_shape, fit_frames, options.shape));
+    report.shape = shape.shape;
+    report.body = std::move(shape.body);
+    report.seconds_shape_poses = shape.seconds_poses;
+    report.seconds_shape_params = shape.seconds_shape;
+    report.seconds_shape_field = shape.seconds_displacement;
+    for (size_t j = 0; j < frame_reports.size(); ++j) {
+      frame_reports[j].q = shape.frames[j].q;
+      frame_reports[j].score = shape.frames[j].score;
+      frame_reports[j].refinement = shape.frames[j].refinement;
+    }
+    progress.Report("shape", 1.0, "done");
+  } else {
+    report.shape = initial_shape;
+    report.body = initial_body;
+  }
+  report.seconds_shape = Seconds(t_shape);
+  report.frames = std::move(frame_reports);
+  {
+    const int head = report.body.skeleton.FindSite("head_top");
+    report.stature = head >= 0 ? report.body.skeleton.SiteRestPosition(head).z() -
+                                     report.body.rest_mesh.V.col(2).minCoeff()
+                               : report.body.rest_mesh.V.col(2).maxCoeff() -
+                                     report.body.rest_mesh.V.col(2).minCoeff();
+  }
+
+  // Outputs.
+  MOCAP_RETURN_IF_ERROR(WriteGlb(report.body, out_dir / "body.glb.tmp"));
+  fs::rename(out_dir / "body.glb.tmp", out_dir / "body.glb", ec);
+  if (ec) return Internal((out_dir / "body.glb").string() + ": cannot rename: " + ec.message());
+  {
+    // WriteMesh chooses the format by the extension: write under a temporary stem.
+    const fs::path tmp = out_dir / "body.tmp.obj";
+    MOCAP_RETURN_IF_ERROR(WriteMesh(report.body.rest_mesh, tmp));
+    fs::rename(tmp, out_dir / "body.obj", ec);
+    if (ec) return Internal((out_dir / "body.obj").string() + ": cannot rename: " + ec.message());
+  }
+  std::vector<std::pair<int, int>> bones;
+  for (int j = 1; j < report.body.skeleton.num_joints(); ++j) {
+    bones.emplace_back(report.body.skeleton.joint(j).parent, j);
+  }
+  if (options.write_overlays) {
+    for (size_t j = 0; j < report.frames.size(); ++j) {
+      const FitFrameReport& fr = report.frames[j];
+      const CandidateFrame& c = candidates[chosen[j]];
+      const TriMesh posed = report.body.PosedMesh(fr.q);
+      const Points3 joints = ForwardKinematics(report.body.skeleton, fr.q).JointPositions();
+      for (int cam = 0; cam < capture.num_cameras(); ++cam) {
+        MOCAP_ASSIGN_OR_RETURN(const cv::Mat image, capture.Image(cam, c.k));
+        const cv::Mat overlay =
+            DrawFitOverlay(image, cameras[cam], posed, joints, bones, c.masks[cam]);
+        const fs::path path =
+            out_dir / "overlays" / (cameras[cam].name + "_" + FrameName(fr.frame) + ".png");
+        try {
+          if (overlay.empty() || !cv::imwrite(path.string(), overlay)) {
+            return Internal(path.string() + ": cannot write the overlay");
+          }
+        } catch (const cv::Exception& e) {
+          return Internal(path.string() + ": " + e.what());
+        }
+      }
+    }
+  }
+
+  json j;
+  j["format"] = "mocap.fit/1";
+  j["capture"] = capture.dir().string();
+  j["cameras"] = report.cameras;
+  {
+    json shape = json::object();
+    const std::vector<std::string> names = ShapeParams::Names();
+    const std::vector<double> values = report.shape.ToVector();
+    for (size_t i = 0; i < names.size(); ++i) shape[names[i]] = values[i];
+    j["shape"] = shape;
+  }
+  j["stature_m"] = report.stature;
+  j["stature_estimate_m"] = report.stature_estimate;
+  j["dof_names"] = report.body.skeleton.DofNames();
+  {
+    std::vector<std::string> names;
+    for (const Joint& joint : report.body.skeleton.joints()) names.push_back(joint.name);
+    j["joint_names"] = names;
+  }
+  j["candidate_frames"] = report.candidate_frames;
+  json frames = json::array();
+  std::vector<int> used;
+  for (const FitFrameReport& fr : report.frames) {
+    used.push_back(fr.frame);
+    const Points3 joints = ForwardKinematics(report.body.skeleton, fr.q).JointPositions();
+    json joint_list = json::array();
+    for (int r = 0; r < joints.rows(); ++r) {
+      joint_list.push_back({joints(r, 0), joints(r, 1), joints(r, 2)});
+    }
+    frames.push_back({{"frame", fr.frame},
+                      {"joints", joint_list},
+                      {"pose", std::vector<double>(fr.q.data(), fr.q.data() + fr.q.size())},
+                      {"silhouette", ScoreJson(fr.score, report.cameras)},
+                      {"residuals_m",
+                       {{"model_to_hull_rms", fr.refinement.model_to_hull_rms},
+                        {"hull_to_model_rms", fr.refinement.hull_to_model_rms},
+                        {"silhouette_rms", fr.refinement.silhouette_rms}}},
+                      {"init", {{"source", fr.init_source}, {"seconds", fr.init_seconds}}},
+                      {"hull", {{"volume_m3", fr.hull_volume}, {"height_m", fr.hull_height}}}});
+  }
+  j["frames_used"] = used;
+  j["frames"] = frames;
+  report.seconds = Seconds(t0);
+  j["timings_s"] = {{"hulls", report.seconds_hulls},
+                    {"pose_from_nothing", report.seconds_init},
+                    {"shape", report.seconds_shape},
+                    {"shape_poses", report.seconds_shape_poses},
+                    {"shape_parameters", report.seconds_shape_params},
+                    {"shape_displacement", report.seconds_shape_field},
+                    {"total", report.seconds}};
+  MOCAP_RETURN_IF_ERROR(WriteText(out_dir / "fit.json", j.dump(1) + "\n"));
+  return report;
+}
+
+}  // namespace mocap

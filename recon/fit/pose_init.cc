@@ -1,0 +1,527 @@
+#include "recon/fit/pose_init.h"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <numeric>
+#include <queue>
+#include <string>
+#include <unordered_map>
+#include <utility>
+
+#include <Eigen/Cholesky>
+
+#include "model/kinematics.h"
+
+namespace mocap {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double Seconds(Clock::time_point since) {
+  return std::chrono::duration<double>(Clock::now() - since).count();
+}
+
+// A library pose: dof name -> value (radians); everything else at the rest pose.
+struct LibraryPose {
+  const char* name;
+  std::vector<std::pair<const char*, double>> values;
+};
+
+// Poses that people are commonly found in, for the canonical skeleton (its rest is an A pose).
+// Sided values are given for the left and mirrored by MirrorPose where a pose comes both ways.
+const std::vector<LibraryPose>& Library() {
+  static const std::vector<LibraryPose> library = {
+      {"a_pose", {}},
+      {"arms_down", {{"left_shoulder.abduction", -0.65}, {"right_shoulder.abduction", -0.65}}},
+      {"t_pose", {{"left_shoulder.abduction", 0.78}, {"right_shoulder.abduction", 0.78}}},
+      {"arms_up", {{"left_shoulder.abduction", 2.0}, {"right_shoulder.abduction", 2.0}}},
+      {"step_left",
+       {{"left_hip.flexion", 0.45},
+        {"left_knee.flexion", 0.15},
+        {"right_hip.flexion", -0.3},
+        {"right_knee.flexion", 0.35},
+        {"left_shoulder.abduction", -0.55},
+        {"right_shoulder.abduction", -0.55},
+        {"left_shoulder.flexion", -0.35},
+        {"right_shoulder.flexion", 0.35},
+        {"left_elbow.flexion", 0.3},
+        {"right_elbow.flexion", 0.3}}},
+      {"step_right",
+       {{"right_hip.flexion", 0.45},
+        {"right_knee.flexion", 0.15},
+        {"left_hip.flexion", -0.3},
+        {"left_knee.flexion", 0.35},
+        {"left_shoulder.abduction", -0.55},
+        {"right_shoulder.abduction", -0.55},
+        {"right_shoulder.flexion", -0.35},
+        {"left_shoulder.flexion", 0.35},
+        {"left_elbow.flexion", 0.3},
+        {"right_elbow.flexion", 0.3}}},
+      {"crouch",
+       {{"left_hip.flexion", 1.1},
+        {"right_hip.flexion", 1.1},
+        {"left_knee.flexion", 1.6},
+        {"right_knee.flexion", 1.6},
+        {"left_ankle.dorsiflexion", 0.4},
+        {"right_ankle.dorsiflexion", 0.4},
+        {"spine.flexion", 0.3},
+        {"left_shoulder.flexion", 0.6},
+        {"right_shoulder.flexion", 0.6}}},
+  };
+  return library;
+}
+
+// Index of each dof by name.
+std::unordered_map<std::string, int> DofIndex(const Skeleton& skeleton) {
+  std::unordered_map<std::string, int> index;
+  const std::vector<std::string> names = skeleton.DofNames();
+  for (int i = 0; i < static_cast<int>(names.size()); ++i) index[names[i]] = i;
+  return index;
+}
+
+Eigen::VectorXd ClampToLimits(const Skeleton& skeleton, Eigen::VectorXd q) {
+  for (int j = 0; j < skeleton.num_joints(); ++j) {
+    const Joint& joint = skeleton.joint(j);
+    const int first_rotation = skeleton.dof_offset(j) + (joint.type == JointType::kFree ? 3 : 0);
+    for (size_t k = 0; k < joint.axes.size(); ++k) {
+      double& v = q[first_rotation + static_cast<int>(k)];
+      v = std::clamp(v, joint.lower[k], joint.upper[k]);
+    }
+  }
+  return q;
+}
+
+// Moves the root so that the pelvis stands above `centre` (x, y) with the body's lowest vertex
+// at `floor_z`.
+void StandOn(const BodyModel& model, const Vec3& centre, double floor_z, Eigen::VectorXd* q) {
+  const Vec3 rest = model.skeleton.RestPosition(0);
+  (*q)[0] = centre.x() - rest.x();
+  (*q)[1] = centre.y() - rest.y();
+  (*q)[2] = 0;
+  const Points3 v = model.PosedVertices(*q);
+  (*q)[2] = floor_z - v.col(2).minCoeff();
+}
+
+struct Candidate {
+  PoseHypothesis h;
+  bool refined = false;
+};
+
+// Geodesic distances over the mesh's edges from `source` (Dijkstra); unreachable = infinity.
+std::vector<double> GeodesicFrom(const TriMesh& mesh,
+                                 const std::vector<std::vector<int>>& neighbours, int source) {
+  std::vector<double> d(mesh.V.rows(), std::numeric_limits<double>::infinity());
+  using Item = std::pair<double, int>;
+  std::priority_queue<Item, std::vector<Item>, std::greater<Item>> queue;
+  d[source] = 0;
+  queue.emplace(0.0, source);
+  while (!queue.empty()) {
+    const auto [dist, v] = queue.top();
+    queue.pop();
+    if (dist > d[v]) continue;
+    for (const int u : neighbours[v]) {
+      const double nd = dist + (mesh.V.row(u) - mesh.V.row(v)).norm();
+      if (nd < d[u]) {
+        d[u] = nd;
+        queue.emplace(nd, u);
+      }
+    }
+  }
+  return d;
+}
+
+std::vector<std::vector<int>> VertexNeighbours(const TriMesh& mesh) {
+  std::vector<std::vector<int>> n(mesh.V.rows());
+  for (int f = 0; f < mesh.F.rows(); ++f) {
+    for (int k = 0; k < 3; ++k) {
+      const int a = mesh.F(f, k), b = mesh.F(f, (k + 1) % 3);
+      n[a].push_back(b);
+      n[b].push_back(a);
+    }
+  }
+  for (auto& list : n) {
+    std::sort(list.begin(), list.end());
+    list.erase(std::unique(list.begin(), list.end()), list.end());
+  }
+  return n;
+}
+
+// Damped least squares on the positions of a few points of the skeleton (joints or sites),
+// from q0, with a mild pull towards q0 and the joint limits by clamping.
+struct PointTarget {
+  int joint = -1;  // the joint the point is attached to
+  int site = -1;   // or a site (then joint is the site's joint)
+  Vec3 target = Vec3::Zero();
+  double weight = 1.0;
+};
+
+Eigen::VectorXd SolveIk(const Skeleton& skeleton, const Eigen::VectorXd& q0,
+                        const std::vector<PointTarget>& targets, int iterations) {
+  Eigen::VectorXd q = q0;
+  const int n = skeleton.num_dofs();
+  double lambda = 1e-2;
+  auto residual = [&](const Eigen::VectorXd& pose, Eigen::MatrixXd* J) {
+    const KinematicState state = ForwardKinematics(skeleton, pose);
+    Eigen::VectorXd r(3 * targets.size());
+    if (J != nullptr) J->setZero(3 * targets.size(), n);
+    for (size_t t = 0; t < targets.size(); ++t) {
+      const PointTarget& pt = targets[t];
+      const Vec3 p =
+          pt.site >= 0 ? SitePosition(skeleton, state, pt.site) : state.JointPosition(pt.joint);
+      r.segment<3>(3 * t) = pt.weight * (p - pt.target);
+      if (J != nullptr) {
+        const Eigen::Matrix3Xd Jp = pt.site >= 0 ? SiteJacobian(skeleton, state, pt.site)
+                                                 : PointJacobian(skeleton, state, pt.joint, p);
+        J->middleRows<3>(3 * t) = pt.weight * Jp;
+      }
+    }
+    return r;
+  };
+  constexpr double kPrior = 0.02;  // pull towards q0 (per rad), keeps unconstrained dofs still
+  Eigen::MatrixXd J;
+  for (int it = 0; it < iterations; ++it) {
+    const Eigen::VectorXd r = residual(q, &J);
+    const double cost = r.squaredNorm() + kPrior * kPrior * (q - q0).squaredNorm();
+    Eigen::MatrixXd A = J.transpose() * J;
+    A.diagonal().array() += kPrior * kPrior + lambda;
+    const Eigen::VectorXd g = J.transpose() * r + kPrior * kPrior * (q - q0);
+    const Eigen::VectorXd step = -A.ldlt().solve(g);
+    const Eigen::VectorXd trial = ClampToLimits(skeleton, q + step);
+    const Eigen::VectorXd rt = residual(trial, nullptr);
+    const double trial_cost = rt.squaredNorm() + kPrior * kPrior * (trial - q0).squaredNorm();
+    if (trial_cost < cost) {
+      q = trial;
+      lambda = std::max(1e-6, lambda * 0.3);
+      if (cost - trial_cost < 1e-10) break;
+    } else {
+      lambda *= 10;
+      if (lambda > 1e6) break;
+    }
+  }
+  return q;
+}
+
+}  // namespace
+
+PoseInitOptions::PoseInitOptions() {
+  brief.outer_iterations = 2;
+  brief.solver_iterations = 6;
+}
+
+Status PoseInitOptions::Validate() const {
+  if (headings < 1 || headings > 360) {
+    return InvalidArgument("pose init: headings must be in [1, 360]");
+  }
+  if (refine_candidates < 1) return InvalidArgument("pose init: refine_candidates must be >= 1");
+  if (final_candidates < 1) return InvalidArgument("pose init: final_candidates must be >= 1");
+  if (!(extremity_radius > 0 && extremity_radius < 10)) {
+    return InvalidArgument("pose init: extremity_radius must be in (0, 10) m");
+  }
+  if (threads < 0) return InvalidArgument("pose init: threads must be >= 0");
+  MOCAP_RETURN_IF_ERROR(brief.Validate().WithContext("pose init: brief refinement"));
+  MOCAP_RETURN_IF_ERROR(full.Validate().WithContext("pose init: full refinement"));
+  return Status::Ok();
+}
+
+Eigen::VectorXd MirrorPose(const Skeleton& skeleton, const Eigen::VectorXd& q) {
+  Eigen::VectorXd m = q;
+  const std::vector<std::string> names = skeleton.DofNames();
+  const std::unordered_map<std::string, int> index = DofIndex(skeleton);
+  for (int j = 0; j < skeleton.num_joints(); ++j) {
+    const Joint& joint = skeleton.joint(j);
+    const int first = skeleton.dof_offset(j);
+    const bool left = joint.name.rfind("left_", 0) == 0;
+    const bool right = joint.name.rfind("right_", 0) == 0;
+    if (left || right) {
+      const std::string other = (left ? "right_" : "left_") + joint.name.substr(left ? 5 : 6);
+      for (int k = 0; k < skeleton.dof_count(j); ++k) {
+        const std::string dof = names[first + k];
+        const auto it = index.find(other + dof.substr(joint.name.size()));
+        if (it != index.end()) m[first + k] = q[it->second];
+      }
+      continue;
+    }
+    // A joint on the midline: rotations about the lateral axis (X) keep their sign, those about
+    // the other axes change it. The root keeps its translation and heading (the mirror plane
+    // runs along the heading) and negates its roll.
+    const int first_rotation = first + (joint.type == JointType::kFree ? 3 : 0);
+    for (size_t k = 0; k < joint.axes.size(); ++k) {
+      const Vec3& a = joint.axes[k];
+      const bool lateral = std::abs(a.x()) > 0.99;
+      const bool heading = joint.type == JointType::kFree && std::abs(a.z()) > 0.99;
+      if (!lateral && !heading) m[first_rotation + static_cast<int>(k)] *= -1;
+    }
+  }
+  return m;
+}
+
+std::vector<Vec3> HullExtremities(const TriMesh& hull, double radius) {
+  std::vector<Vec3> out;
+  if (hull.V.rows() < 4 || hull.F.rows() < 4) return out;
+  const std::vector<std::vector<int>> neighbours = VertexNeighbours(hull);
+  const Vec3 centroid = hull.V.colwise().mean().transpose();
+  int source = 0;
+  (hull.V.rowwise() - centroid.transpose()).rowwise().squaredNorm().minCoeff(&source);
+  const std::vector<double> d = GeodesicFrom(hull, neighbours, source);
+  // Candidates: maxima over their one-ring, farthest first.
+  std::vector<int> candidates;
+  for (int v = 0; v < hull.V.rows(); ++v) {
+    if (!std::isfinite(d[v]) || d[v] < 0.3) continue;
+    bool is_max = true;
+    for (const int u : neighbours[v]) is_max = is_max && d[u] <= d[v];
+    if (is_max) candidates.push_back(v);
+  }
+  std::sort(candidates.begin(), candidates.end(), [&](int a, int b) { return d[a] > d[b]; });
+  // Bounded searches reuse one distance array, resetting only what they touched.
+  std::vector<double> local(hull.V.rows(), std::numeric_limits<double>::infinity());
+  std::vector<int> touched;
+  using Item = std::pair<double, int>;
+  for (const int v : candidates) {
+    bool near_found = false;
+    for (const Vec3& e : out) {
+      near_found = near_found || (hull.V.row(v).transpose() - e).norm() < radius;
+    }
+    if (near_found) continue;
+    // A maximum over the geodesic ball of the radius.
+    bool is_max = true;
+    std::priority_queue<Item, std::vector<Item>, std::greater<Item>> queue;
+    local[v] = 0;
+    touched.push_back(v);
+    queue.emplace(0.0, v);
+    while (!queue.empty() && is_max) {
+      const auto [dist, a] = queue.top();
+      queue.pop();
+      if (dist > local[a]) continue;
+      if (d[a] > d[v]) is_max = false;
+      for (const int b : neighbours[a]) {
+        const double nd = dist + (hull.V.row(b) - hull.V.row(a)).norm();
+        if (nd <= radius && nd < local[b]) {
+          if (!std::isfinite(local[b])) touched.push_back(b);
+          local[b] = nd;
+          queue.emplace(nd, b);
+        }
+      }
+    }
+    for (const int t : touched) local[t] = std::numeric_limits<double>::infinity();
+    touched.clear();
+    if (is_max) out.push_back(hull.V.row(v).transpose());
+    if (out.size() >= 8) break;
+  }
+  return out;
+}
+
+Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData& data,
+                                      const PoseInitOptions& options) {
+  const auto t0 = Clock::now();
+  MOCAP_RETURN_IF_ERROR(options.Validate());
+  MOCAP_RETURN_IF_ERROR(model.Validate().WithContext("pose init: body model"));
+  if (data.hull == nullptr || data.hull->V.rows() == 0) {
+    return InvalidArgument("pose init: the frame has no hull");
+  }
+  if (data.hull_caster == nullptr) return InvalidArgument("pose init: the hull has no ray caster");
+  if (data.target == nullptr || data.target->num_views() == 0) {
+    return InvalidArgument("pose init: the frame has no silhouettes");
+  }
+  const Skeleton& skeleton = model.skeleton;
+  if (skeleton.num_joints() == 0 || skeleton.joint(0).type != JointType::kFree) {
+    return InvalidArgument("pose init: the body's root must be a free joint");
+  }
+  const std::unordered_map<std::string, int> dof = DofIndex(skeleton);
+  const auto yaw_it = dof.find(skeleton.joint(0).name + ".yaw");
+  const int yaw = yaw_it != dof.end() ? yaw_it->second : 3;
+
+  PoseInitResult result;
+  const TriMesh& hull = *data.hull;
+  const Vec3 lo = hull.V.colwise().minCoeff().transpose();
+  const Vec3 centre = hull.V.colwise().mean().transpose();
+  const double floor_z = lo.z();
+
+  // Hypotheses: the library at every heading, and inverse kinematics from the extremities.
+  std::vector<Candidate> candidates;
+  for (int h = 0; h < options.headings; ++h) {
+    const double heading = 2 * kPi * h / options.headings;
+    for (const LibraryPose& pose : Library()) {
+      Eigen::VectorXd q = model.RestPose();
+      bool complete = true;
+      for (const auto& [name, value] : pose.values) {
+        const auto it = dof.find(name);
+        if (it == dof.end()) {
+          complete = false;
+          break;
+        }
+        q[it->second] = value;
+      }
+      if (!complete) continue;  // not a canonical skeleton: the library does not apply
+      q[yaw] = heading;
+      q = ClampToLimits(skeleton, q);
+      StandOn(model, centre, floor_z, &q);
+      Candidate c;
+      c.h.source = std::string("library:") + pose.name;
+      c.h.heading = heading;
+      c.h.q = q;
+      candidates.push_back(std::move(c));
+    }
+  }
+  if (options.use_extremities) {
+    result.extremities = HullExtremities(hull, options.extremity_radius);
+    const int head_site = skeleton.FindSite("head_top");
+    const int hand_site[2] = {skeleton.FindSite("left_hand_tip"),
+                              skeleton.FindSite("right_hand_tip")};
+    const int ankle[2] = {skeleton.Find("left_ankle"), skeleton.Find("right_ankle")};
+    if (head_site >= 0 && hand_site[0] >= 0 && hand_site[1] >= 0 && ankle[0] >= 0 &&
+        ankle[1] >= 0 && result.extremities.size() >= 3) {
+      std::vector<Vec3> ext = result.extremities;
+      std::sort(ext.begin(), ext.end(), [](const Vec3& a, const Vec3& b) { return a.z() > b.z(); });
+      const double height = ext.front().z() - floor_z;
+      const Vec3 head = ext.front();
+      std::vector<Vec3> feet, hands;
+      for (size_t i = 1; i < ext.size(); ++i) {
+        if (ext[i].z() - floor_z < 0.25 * height && feet.size() < 2) {
+          feet.push_back(ext[i]);
+        } else if (hands.size() < 2) {
+          hands.push_back(ext[i]);
+        }
+      }
+      const double ankle_height =
+          skeleton.RestPosition(ankle[0]).z() - model.rest_mesh.V.col(2).minCoeff();
+      for (int h = 0; h < options.headings; ++h) {
+        const double heading = 2 * kPi * h / options.headings;
+        // The subject's left at this heading (the rest pose's left is +X).
+        const Vec3 left_axis(std::cos(heading), std::sin(heading), 0);
+        Eigen::VectorXd q0 = model.RestPose();
+        q0[yaw] = heading;
+        StandOn(model, centre, floor_z, &q0);
+        std::vector<PointTarget> targets;
+        PointTarget t;
+        t.site = head_site;
+        t.joint = skeleton.sites()[head_site].joint;
+        t.target = head;
+        targets.push_back(t);
+        auto assign = [&](const std::vector<Vec3>& points, auto&& make) {
+          if (points.size() == 2) {
+            const bool first_left = points[0].dot(left_axis) > points[1].dot(left_axis);
+            make(0, points[first_left ? 0 : 1]);
+            make(1, points[first_left ? 1 : 0]);
+          }
+        };
+        assign(feet, [&](int side, const Vec3& p) {
+          PointTarget f;
+          f.joint = ankle[side];
+          f.target = p + Vec3(0, 0, ankle_height);
+          f.weight = 0.7;
+          targets.push_back(f);
+        });
+        assign(hands, [&](int side, const Vec3& p) {
+          PointTarget f;
+          f.site = hand_site[side];
+          f.joint = skeleton.sites()[hand_site[side]].joint;
+          f.target = p;
+          targets.push_back(f);
+        });
+        if (targets.size() < 3) continue;
+        Candidate c;
+        c.h.source = "extremities";
+        c.h.heading = heading;
+        c.h.q = SolveIk(skeleton, q0, targets, 40);
+        candidates.push_back(std::move(c));
+      }
+    }
+  }
+
+  const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+  // Score every hypothesis.
+#pragma omp parallel for num_threads(threads) schedule(dynamic)
+  for (int i = 0; i < static_cast<int>(candidates.size()); ++i) {
+    const SilhouetteScore s = ScoreMesh(*data.target, model.PosedMesh(candidates[i].h.q));
+    candidates[i].h.initial_cost = s.cost;
+    candidates[i].h.cost = s.cost;
+  }
+  result.hypotheses_scored = static_cast<int>(candidates.size());
+  auto by_cost = [](const Candidate& a, const Candidate& b) { return a.h.cost < b.h.cost; };
+  std::sort(candidates.begin(), candidates.end(), by_cost);
+
+  // Refiners, one per thread (each keeps an Embree scene of the posed model).
+  std::vector<std::unique_ptr<PoseRefiner>> refiners(threads);
+  for (auto& r : refiners) {
+    MOCAP_ASSIGN_OR_RETURN(r, PoseRefiner::Create(model));
+  }
+  PoseFitData fit;
+  fit.hull = data.hull;
+  fit.hull_caster = data.hull_caster;
+  for (int v = 0; v < data.target->num_views(); ++v) {
+    fit.silhouettes.push_back({data.target->camera(v), data.target->BoundaryPixels(v)});
+  }
+
+  // Brief refinement of the best few, in parallel.
+  const int brief_count = std::min<int>(options.refine_candidates, candidates.size());
+  std::vector<Status> errors(brief_count);
+  PoseRefineOptions brief = options.brief;
+  brief.threads = 1;
+#pragma omp parallel for num_threads(threads) schedule(dynamic)
+  for (int i = 0; i < brief_count; ++i) {
+    PoseRefiner& refiner = *refiners[omp_get_thread_num()];
+    auto refined = refiner.Refine(candidates[i].h.q, fit, brief);
+    if (!refined.ok()) {
+      errors[i] = refined.status();
+      continue;
+    }
+    candidates[i].h.q = refined->q;
+    candidates[i].h.cost = ScoreMesh(*data.target, model.PosedMesh(refined->q)).cost;
+    candidates[i].refined = true;
+  }
+  for (const Status& s : errors) MOCAP_RETURN_IF_ERROR(s.WithContext("pose init"));
+  result.hypotheses_refined = brief_count;
+  std::sort(candidates.begin(), candidates.begin() + brief_count, by_cost);
+
+  // Full refinement of the finalists and of their mirror images.
+  std::vector<Candidate> finalists;
+  const int final_count = std::min(options.final_candidates, brief_count);
+  for (int i = 0; i < final_count; ++i) {
+    finalists.push_back(candidates[i]);
+    if (options.check_mirror) {
+      Candidate m = candidates[i];
+      m.h.source = "mirror of " + candidates[i].h.source;
+      m.h.q = ClampToLimits(skeleton, MirrorPose(skeleton, candidates[i].h.q));
+      m.h.initial_cost = ScoreMesh(*data.target, model.PosedMesh(m.h.q)).cost;
+      finalists.push_back(std::move(m));
+    }
+  }
+  std::vector<PoseRefineResult> refinements(finalists.size());
+  errors.assign(finalists.size(), Status::Ok());
+  PoseRefineOptions full = options.full;
+  full.threads = 1;
+#pragma omp parallel for num_threads(threads) schedule(dynamic)
+  for (int i = 0; i < static_cast<int>(finalists.size()); ++i) {
+    PoseRefiner& refiner = *refiners[omp_get_thread_num()];
+    auto refined = refiner.Refine(finalists[i].h.q, fit, full);
+    if (!refined.ok()) {
+      errors[i] = refined.status();
+      continue;
+    }
+    finalists[i].h.q = refined->q;
+    finalists[i].h.cost = ScoreMesh(*data.target, model.PosedMesh(refined->q)).cost;
+    refinements[i] = std::move(refined).value();
+  }
+  for (const Status& s : errors) MOCAP_RETURN_IF_ERROR(s.WithContext("pose init"));
+  result.hypotheses_refined += static_cast<int>(finalists.size());
+  std::vector<int> order(finalists.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(),
+            [&](int a, int b) { return finalists[a].h.cost < finalists[b].h.cost; });
+  for (const int i : order) result.finalists.push_back(finalists[i].h);
+  const int best = order.front();
+  result.q = finalists[best].h.q;
+  result.source = finalists[best].h.source;
+  result.refinement = refinements[best];
+  result.score = ScoreMesh(*data.target, model.PosedMesh(result.q), ScoreResolution::kFull);
+  result.seconds = Seconds(t0);
+  return result;
+}
+
+}  // namespace mocap

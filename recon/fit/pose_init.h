@@ -1,0 +1,95 @@
+// The pose of a body model in one frame from nothing: no T-pose, no manual initialisation
+// (Yamamoto's survey, §3.3: a global search over forward-kinematics hypotheses scored by
+// silhouette agreement, then local refinement).
+//
+// 1. Locate: the hull's centroid and extent give the body's place on the floor and its height.
+// 2. Parts (§2.3): the hull's extremities, the vertices farthest along the surface (geodesic
+//    distance over the mesh's edges) from the hull's centre that are local maxima over a radius
+//    of a hand's size, are the candidates for the head, hands and feet: the highest is the
+//    head, the lowest two the feet, the others hands.
+// 3. Hypotheses: for each of `headings` root headings, every pose of a small library (standing,
+//    arms down or raised, walking steps either way) with the body stood on the floor at the
+//    hull's centre, and one pose by inverse kinematics from the extremities (§3.3.2) with the
+//    left and right sides assigned by that heading. All are scored by silhouette agreement
+//    (fit/silhouette_score.h: IoU and contour distance at the search resolution), in parallel.
+// 4. Search: the best `refine_candidates` are refined (fit/pose_refine.h: hull and silhouette
+//    terms) briefly, rescored, and the best `final_candidates` refined fully. Each finalist is
+//    checked against its mirror image (left and right swapped: a body seen from behind with its
+//    sides swapped casts nearly the same silhouettes), refined the same way; the pose with the
+//    lowest silhouette cost wins.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "model/body_model.h"
+#include "model/geometry.h"
+#include "model/status.h"
+#include "recon/fit/pose_refine.h"
+#include "recon/fit/silhouette_score.h"
+#include "recon/raycast/ray_caster.h"
+
+namespace mocap {
+
+struct PoseInitOptions {
+  int headings = 12;  // root headings tried, evenly over the full turn, in [1, 360]; default 12
+  int refine_candidates = 6;    // hypotheses refined briefly after scoring, >= 1; default 6
+  int final_candidates = 2;     // of those, refined fully and mirror-checked, >= 1; default 2
+  bool use_extremities = true;  // add inverse-kinematics hypotheses from the hull's extremities
+  bool check_mirror = true;     // compare each finalist with its mirror image, default true
+  // Extremities: local maxima of geodesic distance from the hull's centre over this radius (m),
+  // > 0; default 0.25.
+  double extremity_radius = 0.25;
+  PoseRefineOptions brief;  // the brief refinement (defaults: 2 passes of 6 iterations)
+  PoseRefineOptions full;   // the full refinement (defaults: PoseRefineOptions())
+  int threads = 0;          // threads for scoring and refining hypotheses, 0 = all; default 0
+
+  PoseInitOptions();
+  Status Validate() const;
+};
+
+// One scored hypothesis, for reports.
+struct PoseHypothesis {
+  std::string source;       // "library:<name>", "extremities", "mirror of ..."
+  double heading = 0;       // root yaw it started from (radians)
+  double initial_cost = 0;  // silhouette cost before refinement (search resolution)
+  double cost = 0;          // after the refinement it got (equal to initial_cost if none)
+  Eigen::VectorXd q;
+};
+
+struct PoseInitResult {
+  Eigen::VectorXd q;            // the chosen pose (skeleton layout)
+  SilhouetteScore score;        // of the chosen pose, at full resolution
+  PoseRefineResult refinement;  // its last (full) refinement
+  std::string source;           // the hypothesis it came from
+  int hypotheses_scored = 0;
+  int hypotheses_refined = 0;
+  std::vector<Vec3> extremities;          // hull extremities found (world, metres)
+  std::vector<PoseHypothesis> finalists;  // after the full refinement, best first
+  double seconds = 0;
+};
+
+// The data of one frame, as the search needs it. Pointers are borrowed.
+struct PoseInitData {
+  const TriMesh* hull = nullptr;             // the frame's visual hull (required)
+  const RayCaster* hull_caster = nullptr;    // Embree scene of *hull (required)
+  const SilhouetteTarget* target = nullptr;  // the frame's masks (required)
+};
+
+// Finds the pose of `model` (a canonical-skeleton body: joints named as in
+// canonical_skeleton.h) in one frame. Errors name the missing input or the option at fault.
+Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData& data,
+                                      const PoseInitOptions& options = PoseInitOptions());
+
+// The mirror image of pose q of a canonical-skeleton body in the vertical plane through the
+// root along its heading: left and right joints' values swapped, the lateral-bend and twist of
+// the trunk, neck and head and the root's roll negated.
+Eigen::VectorXd MirrorPose(const Skeleton& skeleton, const Eigen::VectorXd& q);
+
+// The hull's extremities (see above): vertices of `hull` whose geodesic distance from the
+// vertex nearest the centroid is a local maximum within `radius` and at least 0.3 m.
+std::vector<Vec3> HullExtremities(const TriMesh& hull, double radius);
+
+}  // namespace mocap

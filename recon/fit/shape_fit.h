@@ -1,0 +1,108 @@
+// The subject's own body (Yamamoto's survey, §6(3): the body's shape measured from video):
+// the template's shape solved jointly over several frames of varied poses, then a per-vertex
+// displacement field, the skeleton re-estimated inside the personalised surface.
+//
+// Rounds of, in turn:
+//  1. Poses: each frame's pose refined (fit/pose_refine.h) with the current body.
+//  2. Shape: the 20 shape parameters (ShapeParams: stature, segment lengths, girths) by
+//     Gauss-Newton over every frame at once, the poses held, with the residuals (metres)
+//       silhouette   for each view, the model's contour vertices (normal nearly perpendicular
+//                    to the viewing ray, projecting onto the outline of the model's own mask)
+//                    at their signed distance from the observed mask's outline, pixels times
+//                    depth / focal length: zero on the outline, positive outside the mask;
+//       inside hull  each sampled model vertex outside the hull, by its distance from it: the
+//                    hull contains the body, so the model may not leave it (one-sided, because
+//                    the hull over-estimates the concavities between the legs and under the
+//                    arms, which the silhouettes resolve);
+//       prior        the parameters' distance from the starting shape, mildly.
+//     The Jacobian is by central differences of the reshaped (model/shape_deform.h), posed
+//     model, the vertex sets and signs held over an iteration.
+// Then the displacement field: each contour vertex of each view asks to move along its normal by
+// minus its silhouette residual, each vertex outside the hull back to it; the targets are
+// averaged per vertex over views and frames and spread over the surface by a Laplacian-smoothed
+// solve (model/mesh_laplacian.h), clamped to max_displacement. The joints follow the shape: by
+// default they are the skeleton of the solved shape parameters (every segment length and
+// offset scales with the surface's parameters); optionally they are re-estimated from the
+// displaced surface by the template's joint regressor (model/joint_regressor.h), which
+// however amplifies local displacements (at the wrists it shortened the forearm by 27% on a
+// synthetic subject, against 8% from the parameters alone). The poses are refined once more on
+// the final body.
+#pragma once
+
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "model/body_model.h"
+#include "model/canonical_skeleton.h"
+#include "model/geometry.h"
+#include "model/joint_regressor.h"
+#include "model/status.h"
+#include "recon/fit/pose_refine.h"
+#include "recon/fit/silhouette_score.h"
+#include "recon/raycast/ray_caster.h"
+
+namespace mocap {
+
+// One frame of the shape fit. Pointers are borrowed and must outlive the call.
+struct ShapeFitFrame {
+  int frame = 0;                             // capture frame number, for reports
+  const TriMesh* hull = nullptr;             // the frame's visual hull
+  const RayCaster* hull_caster = nullptr;    // its Embree scene
+  const SilhouetteTarget* target = nullptr;  // the frame's masks
+  Eigen::VectorXd q;                         // starting pose (e.g. from InitialisePose)
+};
+
+struct ShapeFitOptions {
+  int rounds = 3;                   // pose / shape alternations, >= 1; default 3
+  int gauss_newton_iterations = 3;  // shape iterations per round, >= 1; default 3
+  // Weight of the prior on the shape vector (per squared multiplier, stature in metres), >= 0;
+  // default 1e-4: a 10% change costs as much as 1 mm of rms residual.
+  double shape_prior_weight = 1e-4;
+  double inside_hull_weight = 1.0;       // weight of the inside-hull residuals, >= 0; default 1
+  double inside_hull_tolerance = 0.005;  // distance outside the hull not penalised (m), 0.005
+  int vertex_stride = 3;        // every n-th model vertex enters the residuals, >= 1; default 3
+  double contour_cosine = 0.3;  // contour vertices: |cos(normal, ray)| below this; default 0.3
+  // Silhouette residuals larger than this are dropped as outliers (m), > 0; default 0.08.
+  double max_silhouette_residual = 0.08;
+  bool displacement_field = true;  // solve the per-vertex displacement field, default on
+  // Smoothness of the displacement field (mesh_laplacian.h), >= 0; default 20.
+  double displacement_smoothness = 20.0;
+  double max_displacement = 0.03;  // largest displacement of a vertex (m), > 0; default 0.03
+  PoseRefineOptions refine;        // the per-frame pose refinement
+  // Joints of the personalised body: false (default) the skeleton of the shape parameters, true
+  // regressed from the displaced surface (see above).
+  bool joints_from_surface = false;
+  JointRegressorOptions regressor;  // learning the joint regressor, with joints_from_surface
+  int threads = 0;                  // 0 = all cores
+
+  Status Validate() const;
+};
+
+struct ShapeFitFrameResult {
+  int frame = 0;
+  Eigen::VectorXd q;            // the pose on the final body
+  SilhouetteScore score;        // of the final body at that pose, full resolution
+  PoseRefineResult refinement;  // the last pose refinement
+};
+
+struct ShapeFitResult {
+  ShapeParams shape;     // the solved shape parameters
+  Points3 displacement;  // #V by 3, rest-pose displacement field (m)
+  BodyModel body;        // the personalised body (joints regressed from its surface)
+  std::vector<ShapeFitFrameResult> frames;
+  std::vector<double> round_silhouette_rms;  // rms silhouette residual after each round (m)
+  double seconds = 0;                        // the whole fit
+  double seconds_poses = 0;                  // of which pose refinement
+  double seconds_shape = 0;                  // shape parameters (Gauss-Newton)
+  double seconds_displacement = 0;           // the displacement field (and the joint regressor)
+};
+
+// Fits the shape of `base` (the template built for `base_shape`: its skeleton is
+// MakeCanonicalSkeleton(base_shape)) to the frames. Errors name the frame or option at fault.
+Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_shape,
+                                const ShapeParams& initial_shape,
+                                const std::vector<ShapeFitFrame>& frames,
+                                const ShapeFitOptions& options = ShapeFitOptions());
+
+}  // namespace mocap

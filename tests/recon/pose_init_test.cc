@@ -1,0 +1,177 @@
+// Pose from nothing: the template body placed anywhere in the capture volume, at any heading,
+// in poses of the built-in motion, found from its hull and silhouettes with no initial guess.
+#include "recon/fit/pose_init.h"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <random>
+#include <vector>
+
+#include "model/body_template.h"
+#include "model/canonical_skeleton.h"
+#include "model/kinematics.h"
+#include "recon/camera/rig.h"
+#include "recon/hull/visual_hull.h"
+#include "recon/raycast/mesh_raster.h"
+#include "recon/synth/procedural_motion.h"
+
+namespace mocap {
+namespace {
+
+constexpr int kSize = 512;
+
+struct Frame {
+  std::vector<cv::Mat> masks;
+  HullResult hull;
+  std::unique_ptr<RayCaster> caster;
+  std::unique_ptr<SilhouetteTarget> target;
+};
+
+class PoseInitTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    auto body = MakeTemplateBody();
+    ASSERT_TRUE(body.ok()) << body.status().ToString();
+    body_ = new BodyModel(std::move(body).value());
+    RingRigOptions ro;
+    ro.width = kSize;
+    ro.height = kSize;
+    ro.focal_length_px = 430.0 * kSize / 1024.0;
+    cameras_ = new std::vector<Camera>(MakeRingRig(ro));
+    ProceduralMotionOptions po;
+    po.num_frames = 90;
+    auto motion = MakeProceduralMotion(body_->skeleton, po);
+    ASSERT_TRUE(motion.ok()) << motion.status().ToString();
+    poses_ = new std::vector<Eigen::VectorXd>(std::move(motion).value());
+  }
+  static void TearDownTestSuite() {
+    delete poses_;
+    delete cameras_;
+    delete body_;
+  }
+
+  // Masks, hull and silhouette target of the body at pose q.
+  static Frame MakeFrame(const Eigen::VectorXd& q, const std::vector<Camera>& cameras) {
+    Frame f;
+    const TriMesh posed = body_->PosedMesh(q);
+    for (const Camera& c : cameras) f.masks.push_back(RasteriseSilhouette(c, posed));
+    VisualHullOptions ho;
+    ho.voxel_size = 0.01;
+    ho.surface.target_edge_length = 0;
+    auto hull = ComputeVisualHull(cameras, f.masks, ho);
+    EXPECT_TRUE(hull.ok()) << hull.status().ToString();
+    if (!hull.ok()) return f;
+    f.hull = std::move(hull).value();
+    auto caster = RayCaster::Create(f.hull.mesh);
+    EXPECT_TRUE(caster.ok()) << caster.status().ToString();
+    if (caster.ok()) f.caster = std::move(caster).value();
+    auto target = SilhouetteTarget::Create(cameras, f.masks);
+    EXPECT_TRUE(target.ok()) << target.status().ToString();
+    if (target.ok()) f.target = std::make_unique<SilhouetteTarget>(std::move(target).value());
+    return f;
+  }
+
+  // Mean distance between the joints of two poses (m).
+  static double JointError(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
+    const Points3 ja = ForwardKinematics(body_->skeleton, a).JointPositions();
+    const Points3 jb = ForwardKinematics(body_->skeleton, b).JointPositions();
+    return (ja - jb).rowwise().norm().mean();
+  }
+
+  static BodyModel* body_;
+  static std::vector<Camera>* cameras_;
+  static std::vector<Eigen::VectorXd>* poses_;
+};
+
+BodyModel* PoseInitTest::body_ = nullptr;
+std::vector<Camera>* PoseInitTest::cameras_ = nullptr;
+std::vector<Eigen::VectorXd>* PoseInitTest::poses_ = nullptr;
+
+TEST_F(PoseInitTest, MirrorPoseIsAnInvolutionAndMirrorsTheJoints) {
+  std::mt19937 rng(3);
+  const Skeleton& sk = body_->skeleton;
+  const Eigen::VectorXd q = (*poses_)[17];
+  const Eigen::VectorXd m = MirrorPose(sk, q);
+  EXPECT_LT((MirrorPose(sk, m) - q).cwiseAbs().maxCoeff(), 1e-12);
+  // In the root's heading frame, every left joint of the mirror is the right joint of the
+  // original reflected in the sagittal plane.
+  const Points3 jq = ForwardKinematics(sk, q).JointPositions();
+  const Points3 jm = ForwardKinematics(sk, m).JointPositions();
+  const double yaw = q[3];
+  const Eigen::Matrix3d to_body = Eigen::AngleAxisd(-yaw, Vec3::UnitZ()).toRotationMatrix();
+  const Vec3 root = jq.row(0).transpose();
+  double worst = 0;
+  for (int j = 0; j < sk.num_joints(); ++j) {
+    std::string name = sk.joint(j).name;
+    std::string other = name;
+    if (name.rfind("left_", 0) == 0) other = "right_" + name.substr(5);
+    if (name.rfind("right_", 0) == 0) other = "left_" + name.substr(6);
+    const int o = sk.Find(other);
+    ASSERT_GE(o, 0);
+    Vec3 a = to_body * (jm.row(j).transpose() - root);
+    Vec3 b = to_body * (jq.row(o).transpose() - root);
+    b.x() = -b.x();
+    worst = std::max(worst, (a - b).norm());
+  }
+  // Exact up to the skeleton's own asymmetry, which is none (the rest is symmetric).
+  EXPECT_LT(worst, 1e-9);
+}
+
+TEST_F(PoseInitTest, FindsThePoseFromRandomPlacementsAndHeadings) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> place(-0.5, 0.5), turn(-kPi, kPi);
+  std::uniform_int_distribution<int> pick(0, static_cast<int>(poses_->size()) - 1);
+  constexpr int kTrials = 6;
+  int converged = 0;
+  double total_seconds = 0;
+  for (int t = 0; t < kTrials; ++t) {
+    Eigen::VectorXd truth = (*poses_)[pick(rng)];
+    // A new place and heading about the world's vertical through the root.
+    truth[0] = place(rng);
+    truth[1] = place(rng);
+    truth[3] = turn(rng);
+    const Frame frame = MakeFrame(truth, *cameras_);
+    ASSERT_NE(frame.caster, nullptr);
+    ASSERT_NE(frame.target, nullptr);
+    PoseInitData data;
+    data.hull = &frame.hull.mesh;
+    data.hull_caster = frame.caster.get();
+    data.target = frame.target.get();
+    auto found = InitialisePose(*body_, data);
+    ASSERT_TRUE(found.ok()) << found.status().ToString();
+    const double error = JointError(found->q, truth);
+    total_seconds += found->seconds;
+    std::printf(
+        "trial %d: joint error %.1f mm, IoU min %.3f mean %.3f, from %s, %d hypotheses, %d "
+        "refined, %zu extremities, %.2f s\n",
+        t, 1000 * error, found->score.min_iou, found->score.mean_iou, found->source.c_str(),
+        found->hypotheses_scored, found->hypotheses_refined, found->extremities.size(),
+        found->seconds);
+    // The same body as the one rendered: a found pose is within a centimetre or so at every
+    // joint; 25 mm (the fitting requirement for other subjects) marks convergence.
+    if (error < 0.025) ++converged;
+  }
+  std::printf("converged %d of %d, mean %.2f s a frame\n", converged, kTrials,
+              total_seconds / kTrials);
+  EXPECT_GE(converged, kTrials - 1);
+}
+
+TEST_F(PoseInitTest, MissingInputsAreErrors) {
+  PoseInitData data;
+  auto r = InitialisePose(*body_, data);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("hull"), std::string::npos) << r.status().ToString();
+  PoseInitOptions bad;
+  bad.headings = 0;
+  const Frame frame = MakeFrame((*poses_)[0], *cameras_);
+  data.hull = &frame.hull.mesh;
+  data.hull_caster = frame.caster.get();
+  data.target = frame.target.get();
+  r = InitialisePose(*body_, data, bad);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("headings"), std::string::npos) << r.status().ToString();
+}
+
+}  // namespace
+}  // namespace mocap
