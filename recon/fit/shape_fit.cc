@@ -91,7 +91,8 @@ struct Problem {
   const BodyModel* base = nullptr;
   std::vector<Points3> hull_face_normals;
   const ShapeFitOptions* options = nullptr;
-  Eigen::VectorXd x0;  // the prior's centre
+  Eigen::VectorXd x0;            // the prior's centre
+  Eigen::VectorXd prior_widths;  // ShapePriorWidths()
   int threads = 1;
 
   // The posed vertices of every frame for shape vector x (displacement `d` added at rest).
@@ -193,7 +194,7 @@ struct Problem {
       }
       r[sil.size() + k] = wh * std::max(0.0, s - o.inside_hull_tolerance);
     }
-    r.tail(x.size()) = std::sqrt(o.shape_prior_weight) * (x - x0);
+    r.tail(x.size()) = std::sqrt(o.shape_prior_weight) * (x - x0).cwiseQuotient(prior_widths);
     return r;
   }
 };
@@ -265,6 +266,21 @@ Result<Points3> DisplacementField(const Problem& problem, const Eigen::VectorXd&
 
 }  // namespace
 
+std::vector<double> ShapePriorWidths() {
+  const std::vector<std::string> names = ShapeParams::Names();
+  std::vector<double> widths;
+  for (const std::string& name : names) {
+    if (name == "stature") {
+      widths.push_back(0.03);
+    } else if (name.find("girth") != std::string::npos) {
+      widths.push_back(0.15);
+    } else {
+      widths.push_back(0.05);
+    }
+  }
+  return widths;
+}
+
 Status ShapeFitOptions::Validate() const {
   if (rounds < 1) return InvalidArgument("shape fit: rounds must be >= 1");
   if (gauss_newton_iterations < 1) {
@@ -323,6 +339,10 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
   }
   Eigen::VectorXd x = ClampShape(ToEigen(initial_shape));
   problem.x0 = x;
+  {
+    const std::vector<double> widths = ShapePriorWidths();
+    problem.prior_widths = Eigen::Map<const Eigen::VectorXd>(widths.data(), widths.size());
+  }
 
   std::vector<PoseRefineResult> refinements(frames.size());
   // Refines every frame's pose on `body`.

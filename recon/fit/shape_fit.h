@@ -14,7 +14,11 @@
 //                    hull contains the body, so the model may not leave it (one-sided, because
 //                    the hull over-estimates the concavities between the legs and under the
 //                    arms, which the silhouettes resolve);
-//       prior        the parameters' distance from the starting shape, mildly.
+//       prior        each parameter's distance from the starting shape in units of its spread
+//                    among adults (kShapePriorWidths: segment lengths and widths vary by about
+//                    5% of stature between people, girths by about 15%), so that the lengths of
+//                    segments the silhouettes see poorly (where a straight limb bends) stay
+//                    near the population's proportions while girths follow the data.
 //     The Jacobian is by central differences of the reshaped (model/shape_deform.h), posed
 //     model, the vertex sets and signs held over an iteration.
 // Then the displacement field: each contour vertex of each view asks to move along its normal by
@@ -53,12 +57,16 @@ struct ShapeFitFrame {
   Eigen::VectorXd q;                         // starting pose (e.g. from InitialisePose)
 };
 
+// Prior widths of the shape vector's entries (ShapeParams::ToVector order): stature 0.03 m (the
+// hull measures it), lengths and widths 0.05, girths 0.15 (dimensionless multipliers).
+std::vector<double> ShapePriorWidths();
+
 struct ShapeFitOptions {
   int rounds = 3;                   // pose / shape alternations, >= 1; default 3
   int gauss_newton_iterations = 3;  // shape iterations per round, >= 1; default 3
-  // Weight of the prior on the shape vector (per squared multiplier, stature in metres), >= 0;
-  // default 1e-4: a 10% change costs as much as 1 mm of rms residual.
-  double shape_prior_weight = 1e-4;
+  // Weight of the prior (per squared prior width), >= 0; default 4e-6: a change of one width
+  // costs as much as 2 mm of rms residual.
+  double shape_prior_weight = 4e-6;
   double inside_hull_weight = 1.0;       // weight of the inside-hull residuals, >= 0; default 1
   double inside_hull_tolerance = 0.005;  // distance outside the hull not penalised (m), 0.005
   int vertex_stride = 3;        // every n-th model vertex enters the residuals, >= 1; default 3

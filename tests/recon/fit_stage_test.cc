@@ -184,9 +184,9 @@ TEST(FitStageTest, PersonalisesAFarFromDefaultTemplateSubject) {
        std::to_string(report->frames[0].frame) + ".png")));
   const Accuracy acc = Evaluate(so.out_dir, *report);
   // The requirements met today: mean joint-centre error at the fitted frames <= 25 mm (measured
-  // 15.6 mm), the personalised surface against the truth surface in the same pose, both
-  // directions, mean <= 8 mm and 95th percentile <= 20 mm (measured 4.9 and 14.6 mm), and the
-  // leg segments within 3% of the truth (measured 0.4% and 1.1%).
+  // 12.7 mm), the personalised surface against the truth surface in the same pose, both
+  // directions, mean <= 8 mm and 95th percentile <= 20 mm (measured 4.6 and 13.8 mm), and the
+  // leg segments within 3% of the truth (measured 0.7% and 0.4%).
   EXPECT_LE(acc.joint_mean, 0.025);
   EXPECT_LE(acc.surface_mean, 0.008);
   EXPECT_LE(acc.surface_p95, 0.020);
@@ -195,9 +195,9 @@ TEST(FitStageTest, PersonalisesAFarFromDefaultTemplateSubject) {
     EXPECT_LE(acc.segment_error.at(segment), 0.03) << segment;
   }
   // Not met yet, so printed above rather than asserted: the arm and trunk segments within 3%
-  // (measured: upper arms +4.3%, forearms -27%, pelvis to neck +4.3%: the shape solve shortens
-  // the forearms), and IoU >= 0.97 in every view against the truth masks (measured min 0.923,
-  // mean 0.947; the written calibration is off by 0.1 degrees and 3 mm, about a pixel here).
+  // (measured: upper arms +4.1%, forearms -8.6%, pelvis to neck +4.2%: where a straight arm
+  // bends is poorly seen), and IoU >= 0.97 in every view against the truth masks (measured min
+  // 0.931, mean 0.953; the written calibration is off by 0.1 degrees and 3 mm, about a pixel).
 }
 
 TEST(FitStageTest, CaptureWithoutAPersonIsAClearError) {
