@@ -29,7 +29,7 @@ struct Frame {
 };
 
 class PoseInitTest : public ::testing::Test {
- protected:
+ public:
   static void SetUpTestSuite() {
     auto body = MakeTemplateBody();
     ASSERT_TRUE(body.ok()) << body.status().ToString();
@@ -118,43 +118,66 @@ TEST_F(PoseInitTest, MirrorPoseIsAnInvolutionAndMirrorsTheJoints) {
   EXPECT_LT(worst, 1e-9);
 }
 
+// Runs `trials` random placements (x, y within 0.5 m of the centre, any heading, a random frame of
+// the motion) seen by `cameras`; returns how many were found within `tolerance` (m, mean joint
+// error).
+int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& poses,
+                   const std::vector<Camera>& cameras, int trials, double tolerance,
+                   uint32_t seed, const char* label);
+
 TEST_F(PoseInitTest, FindsThePoseFromRandomPlacementsAndHeadings) {
-  std::mt19937 rng(11);
+  // The requirement: from 20 random placements and headings, at least 19 converge. The same body
+  // as the one rendered: a found pose is within a few millimetres at every joint; 25 mm (the
+  // fitting requirement for other subjects) marks convergence.
+  EXPECT_GE(CountConverged(*body_, *poses_, *cameras_, 20, 0.025, 11, "8 views"), 19);
+}
+
+TEST_F(PoseInitTest, FourViewsInsteadOfEight) {
+  // Every other camera of the ring; the requirement for four views is a joint error <= 40 mm.
+  std::vector<Camera> four;
+  for (size_t c = 0; c < cameras_->size(); c += 2) four.push_back((*cameras_)[c]);
+  EXPECT_GE(CountConverged(*body_, *poses_, four, 6, 0.040, 23, "4 views"), 5);
+}
+
+int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& poses,
+                   const std::vector<Camera>& cameras, int trials, double tolerance,
+                   uint32_t seed, const char* label) {
+  std::mt19937 rng(seed);
   std::uniform_real_distribution<double> place(-0.5, 0.5), turn(-kPi, kPi);
-  std::uniform_int_distribution<int> pick(0, static_cast<int>(poses_->size()) - 1);
-  constexpr int kTrials = 6;
+  std::uniform_int_distribution<int> pick(0, static_cast<int>(poses.size()) - 1);
   int converged = 0;
-  double total_seconds = 0;
-  for (int t = 0; t < kTrials; ++t) {
-    Eigen::VectorXd truth = (*poses_)[pick(rng)];
+  double total_seconds = 0, total_error = 0;
+  for (int t = 0; t < trials; ++t) {
+    Eigen::VectorXd truth = poses[pick(rng)];
     // A new place and heading about the world's vertical through the root.
     truth[0] = place(rng);
     truth[1] = place(rng);
     truth[3] = turn(rng);
-    const Frame frame = MakeFrame(truth, *cameras_);
-    ASSERT_NE(frame.caster, nullptr);
-    ASSERT_NE(frame.target, nullptr);
+    const Frame frame = PoseInitTest::MakeFrame(truth, cameras);
+    if (frame.caster == nullptr || frame.target == nullptr) {
+      ADD_FAILURE() << "no hull";
+      continue;
+    }
     PoseInitData data;
     data.hull = &frame.hull.mesh;
     data.hull_caster = frame.caster.get();
     data.target = frame.target.get();
-    auto found = InitialisePose(*body_, data);
-    ASSERT_TRUE(found.ok()) << found.status().ToString();
-    const double error = JointError(found->q, truth);
+    auto found = InitialisePose(body, data);
+    if (!found.ok()) {
+      ADD_FAILURE() << found.status().ToString();
+      continue;
+    }
+    const double error = PoseInitTest::JointError(found->q, truth);
     total_seconds += found->seconds;
-    std::printf(
-        "trial %d: joint error %.1f mm, IoU min %.3f mean %.3f, from %s, %d hypotheses, %d "
-        "refined, %zu extremities, %.2f s\n",
-        t, 1000 * error, found->score.min_iou, found->score.mean_iou, found->source.c_str(),
-        found->hypotheses_scored, found->hypotheses_refined, found->extremities.size(),
-        found->seconds);
-    // The same body as the one rendered: a found pose is within a centimetre or so at every
-    // joint; 25 mm (the fitting requirement for other subjects) marks convergence.
-    if (error < 0.025) ++converged;
+    total_error += error;
+    std::printf("%s trial %d: joint error %.1f mm, IoU min %.3f mean %.3f, from %s, %.2f s\n",
+                label, t, 1000 * error, found->score.min_iou, found->score.mean_iou,
+                found->source.c_str(), found->seconds);
+    if (error < tolerance) ++converged;
   }
-  std::printf("converged %d of %d, mean %.2f s a frame\n", converged, kTrials,
-              total_seconds / kTrials);
-  EXPECT_GE(converged, kTrials - 1);
+  std::printf("%s: converged %d of %d, mean error %.1f mm, mean %.2f s a frame\n", label,
+              converged, trials, 1000 * total_error / trials, total_seconds / trials);
+  return converged;
 }
 
 TEST_F(PoseInitTest, MissingInputsAreErrors) {
