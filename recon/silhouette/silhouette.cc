@@ -94,7 +94,48 @@ Status SilhouetteOptions::Validate() const {
   if (!(refine_min_contrast >= 0 && refine_min_contrast <= 442)) {
     return InvalidArgument("silhouette: refine_min_contrast must be in [0, 442] grey levels");
   }
+  if (!(size_reference >= 0 && size_reference <= 100000)) {
+    return InvalidArgument("silhouette: size_reference must be in [0, 100000] px");
+  }
   return Status::Ok();
+}
+
+SilhouetteOptions LearnedModelCleaning() {
+  SilhouetteOptions o;
+  o.size_reference = 1920.0;
+  o.blur_sigma = 2.0;
+  o.median_size = 5;
+  o.open_radius = 3;
+  o.close_radius = 10;
+  o.max_hole_fraction = 0.3;
+  return o;
+}
+
+SilhouetteOptions ScaledToImage(const SilhouetteOptions& options, cv::Size size) {
+  SilhouetteOptions o = options;
+  if (options.size_reference <= 0 || size.width <= 0 || size.height <= 0) return o;
+  const double f = std::max(size.width, size.height) / options.size_reference;
+  auto scaled = [f](int px, int max) {
+    // Rounded down: a radius of one pixel is not small on a small view.
+    return std::clamp(static_cast<int>(std::floor(px * f + 1e-9)), 0, max);
+  };
+  o.blur_sigma = std::min(20.0, options.blur_sigma * f);
+  if (options.median_size > 0) {
+    // The median's radius scales; its side stays odd.
+    const int radius = static_cast<int>(std::floor((options.median_size - 1) / 2 * f + 1e-9));
+    o.median_size = std::min(15, 2 * radius + 1);
+    if (o.median_size == 1) o.median_size = 0;
+  }
+  o.open_radius = scaled(options.open_radius, 50);
+  o.close_radius = scaled(options.close_radius, 50);
+  // A closing of one pixel already bridges the gaps between the legs of a person 100 px tall
+  // (measured on 320 px views: IoU 0.91 against 0.96 without), so that a scaled closing that
+  // small is none.
+  if (o.close_radius < 2) o.close_radius = 0;
+  o.attach_distance = scaled(options.attach_distance, 100);
+  o.min_component_area = static_cast<int>(std::lround(options.min_component_area * f * f));
+  o.size_reference = 0.0;
+  return o;
 }
 
 double EstimateGain(const cv::Mat& image, const cv::Mat& plate) {
@@ -138,8 +179,9 @@ double EstimateGain(const cv::Mat& image, const cv::Mat& plate) {
 }
 
 Result<cv::Mat> RawForegroundFromPlate(const cv::Mat& image, const cv::Mat& plate,
-                                       const SilhouetteOptions& options, double* gain_out) {
-  MOCAP_RETURN_IF_ERROR(options.Validate());
+                                       const SilhouetteOptions& given, double* gain_out) {
+  MOCAP_RETURN_IF_ERROR(given.Validate());
+  const SilhouetteOptions options = ScaledToImage(given, image.size());
   MOCAP_RETURN_IF_ERROR(CheckColourImage(image, "image"));
   MOCAP_RETURN_IF_ERROR(CheckColourImage(plate, "plate"));
   if (image.size() != plate.size()) {
@@ -203,7 +245,9 @@ Result<cv::Mat> RawForegroundFromPlate(const cv::Mat& image, const cv::Mat& plat
 }
 
 Result<cv::Mat> SilhouetteFromPlate(const cv::Mat& image, const cv::Mat& plate,
-                                    const SilhouetteOptions& options) {
+                                    const SilhouetteOptions& given) {
+  MOCAP_RETURN_IF_ERROR(given.Validate());
+  const SilhouetteOptions options = ScaledToImage(given, image.size());
   double gain = 1.0;
   MOCAP_ASSIGN_OR_RETURN(cv::Mat raw, RawForegroundFromPlate(image, plate, options, &gain));
   try {
@@ -213,8 +257,9 @@ Result<cv::Mat> SilhouetteFromPlate(const cv::Mat& image, const cv::Mat& plate,
   }
 }
 
-cv::Mat CleanMask(const cv::Mat& raw, const SilhouetteOptions& options) {
-  if (raw.empty() || !options.Validate().ok()) return cv::Mat();
+cv::Mat CleanMask(const cv::Mat& raw, const SilhouetteOptions& given) {
+  if (raw.empty() || !given.Validate().ok()) return cv::Mat();
+  const SilhouetteOptions options = ScaledToImage(given, raw.size());
   if (raw.channels() != 1 && raw.channels() != 3 && raw.channels() != 4) return cv::Mat();
   cv::Mat mask;
   if (raw.channels() != 1) {
@@ -429,18 +474,128 @@ Status BackgroundModelOptions::Validate() const {
   if (!(shadow_threshold > 0 && shadow_threshold < 1)) {
     return InvalidArgument("background model: shadow_threshold must be in (0, 1)");
   }
+  if (!(quiet_fraction > 0 && quiet_fraction <= 1)) {
+    return InvalidArgument("background model: quiet_fraction must be in (0, 1]");
+  }
+  if (!(quiet_window > 0 && quiet_window <= 0.5)) {
+    return InvalidArgument("background model: quiet_window must be in (0, 0.5]");
+  }
   return clean.Validate().WithContext("background model");
+}
+
+Result<cv::Mat> EstimateQuietPlate(const std::vector<cv::Mat>& frames,
+                                   const BackgroundModelOptions& options) {
+  MOCAP_RETURN_IF_ERROR(options.Validate());
+  const int n = static_cast<int>(frames.size());
+  if (n < 2)
+    return InvalidArgument("quiet plate: needs at least 2 frames, got " + std::to_string(n));
+  for (int t = 0; t < n; ++t) {
+    MOCAP_RETURN_IF_ERROR(CheckColourImage(frames[t], "quiet plate: frame " + std::to_string(t)));
+    if (frames[t].size() != frames[0].size()) {
+      return InvalidArgument("quiet plate: frame " + std::to_string(t) + " has size " +
+                             SizeString(frames[t]) + ", frame 0 " + SizeString(frames[0]));
+    }
+  }
+  try {
+    const cv::Size full = frames[0].size();
+    // The motion is measured and the frames chosen at about 480 px: enough for windows of tens
+    // of pixels, and it keeps n small images instead of n large ones.
+    const double scale = std::min(1.0, 480.0 / std::max(full.width, full.height));
+    const cv::Size low(std::max(1, static_cast<int>(std::lround(full.width * scale))),
+                       std::max(1, static_cast<int>(std::lround(full.height * scale))));
+    std::vector<cv::Mat> small(n);
+    for (int t = 0; t < n; ++t) {
+      cv::Mat s;
+      if (low == full) {
+        s = frames[t];
+      } else {
+        cv::resize(frames[t], s, low, 0, 0, cv::INTER_AREA);
+      }
+      s.convertTo(small[t], CV_32FC3);
+    }
+    const int window = std::max(1, static_cast<int>(std::lround(options.quiet_window *
+                                                                std::max(low.width, low.height)))) |
+                       1;
+    std::vector<cv::Mat> motion(n);
+    for (int t = 0; t < n; ++t) {
+      cv::Mat m(low, CV_32F, cv::Scalar(0));
+      for (const int u : {t - 1, t + 1}) {
+        if (u < 0 || u >= n) continue;
+        cv::Mat diff, sum;
+        cv::absdiff(small[t], small[u], diff);
+        cv::transform(diff, sum, cv::Matx13f(1, 1, 1));
+        m = cv::max(m, sum);
+      }
+      cv::boxFilter(m, motion[t], -1, cv::Size(window, window), cv::Point(-1, -1), true,
+                    cv::BORDER_REPLICATE);
+    }
+    small.clear();
+    // Per low-resolution cell, the s quietest frames.
+    const int s = std::clamp(static_cast<int>(std::lround(options.quiet_fraction * n)), 1, n);
+    const int cells = low.area();
+    std::vector<int> chosen(static_cast<size_t>(cells) * s);
+    cv::parallel_for_(cv::Range(0, low.height), [&](const cv::Range& rows) {
+      std::vector<std::pair<float, int>> order(n);
+      for (int y = rows.start; y < rows.end; ++y) {
+        for (int x = 0; x < low.width; ++x) {
+          for (int t = 0; t < n; ++t) order[t] = {motion[t].at<float>(y, x), t};
+          std::partial_sort(order.begin(), order.begin() + s, order.end());
+          int* out = &chosen[(static_cast<size_t>(y) * low.width + x) * s];
+          for (int i = 0; i < s; ++i) out[i] = order[i].second;
+        }
+      }
+    });
+    // The full-resolution plate: per pixel and channel, the median over its cell's frames.
+    cv::Mat plate(full, CV_8UC3);
+    cv::parallel_for_(cv::Range(0, full.height), [&](const cv::Range& rows) {
+      std::vector<uint8_t> values(s);
+      for (int y = rows.start; y < rows.end; ++y) {
+        const int ly = std::min(low.height - 1, static_cast<int>(y * scale));
+        cv::Vec3b* out = plate.ptr<cv::Vec3b>(y);
+        for (int x = 0; x < full.width; ++x) {
+          const int lx = std::min(low.width - 1, static_cast<int>(x * scale));
+          const int* cell = &chosen[(static_cast<size_t>(ly) * low.width + lx) * s];
+          for (int ch = 0; ch < 3; ++ch) {
+            for (int i = 0; i < s; ++i) values[i] = frames[cell[i]].ptr<cv::Vec3b>(y)[x][ch];
+            std::nth_element(values.begin(), values.begin() + s / 2, values.end());
+            out[x][ch] = values[s / 2];
+          }
+        }
+      }
+    });
+    return plate;
+  } catch (const cv::Exception& e) {
+    return Internal(std::string("quiet plate: OpenCV: ") + e.what());
+  }
 }
 
 struct BackgroundModel::Impl {
   BackgroundModelOptions options;
-  cv::Ptr<cv::BackgroundSubtractor> subtractor;
-  cv::Mat reference;  // the first learned frame, blurred: the gain reference
+  cv::Ptr<cv::BackgroundSubtractor> subtractor;  // MOG2 or KNN
+  std::vector<cv::Mat> kept;  // kQuietMedian: the learned frames, normalised, until Finish()
+  cv::Mat plate;              // kQuietMedian: the estimated plate, after Finish()
+  cv::Mat reference;          // the first learned frame, blurred: the gain reference
   int frames = 0;
+
+  bool quiet() const { return options.method == BackgroundModelOptions::Method::kQuietMedian; }
+
+  // Estimates the quiet median's plate once and releases the frames; OK for other methods.
+  Status FinishQuiet() {
+    if (!quiet() || !plate.empty()) return Status::Ok();
+    if (frames == 0) return FailedPrecondition("background model: no frames learned");
+    if (kept.size() == 1) {
+      plate = kept[0];  // one frame has no motion to measure: it is the plate
+    } else {
+      MOCAP_ASSIGN_OR_RETURN(plate, EstimateQuietPlate(kept, options));
+    }
+    kept.clear();
+    kept.shrink_to_fit();
+    return Status::Ok();
+  }
 
   // The frame blurred and brought to the reference's gain.
   cv::Mat Normalised(const cv::Mat& frame, const cv::Mat& gain_reference) const {
-    cv::Mat f = Blurred(frame, options.clean.blur_sigma);
+    cv::Mat f = Blurred(frame, ScaledToImage(options.clean, frame.size()).blur_sigma);
     if (options.compensate_gain && !gain_reference.empty()) {
       f = DivideGain(f, EstimateGain(f, gain_reference));
     }
@@ -472,7 +627,7 @@ Result<std::unique_ptr<BackgroundModel>> BackgroundModel::Create(
       mog2->setShadowThreshold(options.shadow_threshold);
       mog2->setBackgroundRatio(options.mog2_background_ratio);
       impl->subtractor = mog2;
-    } else {
+    } else if (options.method == BackgroundModelOptions::Method::kKnn) {
       auto knn = cv::createBackgroundSubtractorKNN(options.history, options.knn_dist2_threshold,
                                                    options.detect_shadows);
       knn->setShadowThreshold(options.shadow_threshold);
@@ -487,11 +642,25 @@ Result<std::unique_ptr<BackgroundModel>> BackgroundModel::Create(
 Status BackgroundModel::Learn(const cv::Mat& frame) {
   MOCAP_RETURN_IF_ERROR(impl_->Check(frame).WithContext("background model"));
   try {
-    if (impl_->reference.empty())
-      impl_->reference = Blurred(frame, impl_->options.clean.blur_sigma);
-    const cv::Mat f = impl_->Normalised(frame, impl_->reference);
-    cv::Mat fg;
-    impl_->subtractor->apply(f, fg, -1);  // learning rate 1 / min(frames, history)
+    if (impl_->reference.empty()) {
+      impl_->reference =
+          impl_->quiet()
+              ? frame.clone()
+              : Blurred(frame, ScaledToImage(impl_->options.clean, frame.size()).blur_sigma);
+    }
+    if (impl_->quiet()) {
+      if (!impl_->plate.empty()) {
+        return FailedPrecondition("background model: Learn after Finish");
+      }
+      // Kept sharp: the plate is compared with sharp frames, SilhouetteFromPlate blurs both.
+      const double gain =
+          impl_->options.compensate_gain ? EstimateGain(frame, impl_->reference) : 1.0;
+      impl_->kept.push_back(gain == 1.0 ? frame.clone() : DivideGain(frame, gain));
+    } else {
+      const cv::Mat f = impl_->Normalised(frame, impl_->reference);
+      cv::Mat fg;
+      impl_->subtractor->apply(f, fg, -1);  // learning rate 1 / min(frames, history)
+    }
     ++impl_->frames;
   } catch (const cv::Exception& e) {
     return Internal(std::string("background model: OpenCV: ") + e.what());
@@ -499,11 +668,17 @@ Status BackgroundModel::Learn(const cv::Mat& frame) {
   return Status::Ok();
 }
 
+Status BackgroundModel::Finish() { return impl_->FinishQuiet(); }
+
 Result<cv::Mat> BackgroundModel::Mask(const cv::Mat& frame) {
   if (impl_->frames == 0) {
     return FailedPrecondition("background model: no frames learned before asking for a mask");
   }
   MOCAP_RETURN_IF_ERROR(impl_->Check(frame).WithContext("background model"));
+  if (impl_->quiet()) {
+    MOCAP_RETURN_IF_ERROR(Finish());
+    return SilhouetteFromPlate(frame, impl_->plate, impl_->options.clean);
+  }
   try {
     cv::Mat background;
     impl_->subtractor->getBackgroundImage(background);
@@ -525,6 +700,11 @@ Result<cv::Mat> BackgroundModel::Mask(const cv::Mat& frame) {
 
 Result<cv::Mat> BackgroundModel::BackgroundImage() const {
   if (impl_->frames == 0) return FailedPrecondition("background model: no frames learned");
+  if (impl_->quiet()) {
+    // The plate is estimated once, on first use; the model's state is not otherwise visible.
+    MOCAP_RETURN_IF_ERROR(impl_->FinishQuiet());
+    return impl_->plate.clone();
+  }
   try {
     cv::Mat background;
     impl_->subtractor->getBackgroundImage(background);

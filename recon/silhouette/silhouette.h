@@ -13,6 +13,7 @@
 #pragma once
 
 #include <memory>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -58,6 +59,11 @@ struct SilhouetteOptions {
   bool fill_holes = true;           // fill background regions not connected to the border, true
   double max_hole_fraction = 0.05;  // fill only holes up to this fraction of the mask's area,
                                     // leaving true gaps such as an arm on the hip; 1 = all; 0.05
+  // The larger image side (px) for which the sizes above (blur_sigma, median_size, open_radius,
+  // close_radius, attach_distance, and min_component_area as an area) are given: every image
+  // scales them by its own larger side over this one, so that one set of options cleans a 320 px
+  // and a 1920 px view alike; 0 = no scaling, the sizes are the image's own pixels; default 0.
+  double size_reference = 0.0;
   // Sub-pixel boundary refinement (RefineBoundary), after the clean-up, when a background colour
   // is known (a plate, or a learned model's background image): pixels within this distance of
   // the mask's contour are re-decided by their coverage (px); 0 = off; default 0. For lossy
@@ -72,6 +78,12 @@ struct SilhouetteOptions {
 
   Status Validate() const;
 };
+
+// `options` with its sizes in the pixels of an image of `size` (see size_reference), rounded down
+// and kept within the bounds of Validate(); a closing radius under 2 px becomes 0 (one pixel
+// closes the gaps between the legs of a small view); size_reference is 0 in the result.
+// Unchanged when size_reference is 0.
+SilhouetteOptions ScaledToImage(const SilhouetteOptions& options, cv::Size size);
 
 // The gain g of `image` relative to `plate` (both CV_8UC3 of one size): the median over pixels of
 // (B+G+R of image) / (B+G+R of plate), skipping dark and saturated pixels. A subject covering
@@ -111,9 +123,26 @@ cv::Mat RefineBoundary(const cv::Mat& mask, const cv::Mat& image, const cv::Mat&
 // the sizes differ.
 double MaskIoU(const cv::Mat& a, const cv::Mat& b);
 
+// The cleaning of masks from a learned background (BackgroundModelOptions::clean): sizes for a
+// 1920 px view (size_reference), scaled to each view. A learned background is noisier than a
+// clean plate, and video frames noisier than rendered ones: a pre-blur of 2 px and a median of 5
+// px remove the speckle of the compression, an opening of 3 px the specks left, and a closing
+// of 10 px (about 2 cm on a person 900 px tall) bridges the cracks where clothes match the floor;
+// holes up to 30% of the mask are filled (the torso's inside where the person stood longest).
+// On the Pose2Sim demo a closing of 20 or 30 px merged the parts of more hulls but grew the
+// others beyond a person's volume.
+SilhouetteOptions LearnedModelCleaning();
+
 struct BackgroundModelOptions {
-  enum class Method { kMog2, kKnn };
-  Method method = Method::kMog2;  // OpenCV's Gaussian mixture (MOG2) or KNN model, default MOG2
+  // kQuietMedian: a plate estimated from the learned frames (EstimateQuietPlate), then
+  // differencing as against a clean plate (SilhouetteFromPlate with `clean`). A Gaussian mixture
+  // takes the colour seen most often as the background, which fails where the person dwells: a
+  // person walking on the spot covers the torso's pixels in most frames. Where a pixel's
+  // neighbourhood is still, though, it shows the background, so that the frames with the least
+  // local motion at a pixel give its background even when the person is there most of the time.
+  enum class Method { kMog2, kKnn, kQuietMedian };
+  Method method = Method::kQuietMedian;  // OpenCV's Gaussian mixture (MOG2), KNN, or the quiet
+                                         // median; default MOG2
   int history = 200;  // frames the model remembers (frames); best set to the number of frames
                       // that will be learned; default 200
   double mog2_var_threshold = 16.0;  // MOG2 varThreshold (squared Mahalanobis distance), 16
@@ -130,10 +159,30 @@ struct BackgroundModelOptions {
   bool compensate_gain = true;    // divide each frame by its gain against the first learned frame
                                   // (masks: against the learned background), so that lighting
                                   // drift is neither learned nor detected, true
-  SilhouetteOptions clean;        // pre-blur and post-processing (CleanMask) of the masks
+  // kQuietMedian: the share of the learned frames, those with the least local motion at a pixel,
+  // whose median is that pixel's background (dimensionless, in (0, 1]); default 0.1: a person
+  // who stands still at a pixel for less than a tenth of the frames is not learned there
+  // (measured on the Pose2Sim demo: 0.1 gave smaller hulls than 0.2 and 0.35).
+  double quiet_fraction = 0.1;
+  // kQuietMedian: side of the window over which the local motion is summed, as a fraction of the
+  // image's larger side (dimensionless, in (0, 0.5]); default 0.03 (58 px of a 1920 px view): a
+  // window wider than a limb sees the motion at the body's edges when the inside of a limb of
+  // uniform colour moves without changing its pixels.
+  double quiet_window = 0.03;
+  // Pre-blur and post-processing (CleanMask) of the masks; default LearnedModelCleaning().
+  SilhouetteOptions clean = LearnedModelCleaning();
 
   Status Validate() const;
 };
+
+// A background plate estimated from frames of one camera (CV_8UC3, one size, in time order,
+// gain-normalised by the caller), for captures without clean plates: per pixel, the median of the
+// max(1, round(quiet_fraction n)) frames in which the motion in a window around the pixel is
+// least. The motion of frame t is the larger colour difference to the frames before and after it
+// (in the order given), measured at a reduced resolution (the larger side about 480 px), which
+// also chooses the frames per cell of that resolution. Needs at least 2 frames.
+Result<cv::Mat> EstimateQuietPlate(const std::vector<cv::Mat>& frames,
+                                   const BackgroundModelOptions& options);
 
 // A background model of one camera, for captures without clean plates: fed frames of that camera
 // (e.g. a subsample over the whole capture, so that a moving person is seldom at any pixel), it
@@ -143,8 +192,12 @@ class BackgroundModel {
   static Result<std::unique_ptr<BackgroundModel>> Create(const BackgroundModelOptions& options);
   ~BackgroundModel();
 
-  // Updates the model with one frame (CV_8UC3; every frame the size of the first).
+  // Updates the model with one frame (CV_8UC3; every frame the size of the first). The quiet
+  // median keeps the frames (in the order learned, which should be time order) until Finish().
   Status Learn(const cv::Mat& frame);
+  // Ends the learning: the quiet median estimates its plate and releases the frames (Learn is
+  // then an error); nothing for the other methods. Mask() and BackgroundImage() call it.
+  Status Finish();
   // The silhouette of `frame` (CV_8UC3) without updating the model: CV_8UC1 0/255, cleaned.
   Result<cv::Mat> Mask(const cv::Mat& frame);
   // The model's background image (CV_8UC3), at the gain of the first learned frame.

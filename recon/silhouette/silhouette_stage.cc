@@ -85,6 +85,8 @@ Result<std::unique_ptr<SilhouetteSource>> SilhouetteSource::Create(
       MOCAP_ASSIGN_OR_RETURN(const cv::Mat image, capture.Image(c, k));
       MOCAP_RETURN_IF_ERROR(impl->models[c]->Learn(image).WithContext("camera " + name));
     }
+    // Before the next camera: a model that keeps its frames releases them here.
+    MOCAP_RETURN_IF_ERROR(impl->models[c]->Finish().WithContext("camera " + name));
     impl->methods[c] = "learned";
     progress.Report("background", static_cast<double>(c + 1) / nc,
                     "camera " + name + ": learned from " + std::to_string(samples) + " frames");

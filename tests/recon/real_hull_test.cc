@@ -82,6 +82,9 @@ TEST(RealHull, OnePersonOfHumanSizeInTheDemo) {
     // every frame (the head is seen well in all views; at 1 cm no further slack is needed).
     EXPECT_GE(f.height, 1.4) << "frame " << f.frame;
     EXPECT_LE(f.height, 2.0) << "frame " << f.frame;
+    // No frame far beyond a person's hull (measured at most 187 L; MOG2's masks gave 260-320 L
+    // from frame 75 on).
+    EXPECT_LE(f.volume, 0.220) << "frame " << f.frame;
     // One component of a person's size. The body itself is 60-80 L, but the hull of four views
     // is an outer bound of it, up to about twice its volume where the views are far apart (and
     // the learned masks lose parts where the clothes match the floor), so 40-200 L.
@@ -90,12 +93,14 @@ TEST(RealHull, OnePersonOfHumanSizeInTheDemo) {
     // bystander at the room's edge, or a ghost of the cones.
     if (dropped_by_views > 0) ++bystander_dropped;
   }
-  // Measured with the learned silhouettes of this capture: the frames from 40 to 70 give one
-  // person-sized component; before that the masks split the person (two to eight parts that every
-  // view agrees on), and after it they grow large false regions in two views (260-320 L). At
-  // least 4 of 10 frames are required, and the bystander (seen by 3 cameras) is dropped in most.
-  EXPECT_GE(whole, 4);
-  EXPECT_GE(bystander_dropped, 7);
+  // Measured with the quiet-median silhouettes of this capture (MOG2 before it: 4 of 10 frames,
+  // 260-320 L from frame 75 on): frames 60, 80 and 90 give one person-sized component (79-187
+  // L); frames 0-50 split the person into 2-6 parts that every view agrees on, where the black
+  // shorts cross the black platform in one view. The bystander stands still, so the quiet median
+  // learns her as background: a part of a litre that the views disagree on is left in 1 frame
+  // (MOG2: in every frame, as she was in its masks).
+  EXPECT_GE(whole, 3);
+  EXPECT_LE(bystander_dropped, 3);
 }
 
 }  // namespace

@@ -1,13 +1,22 @@
 // The silhouette stage on whole synthetic captures written by `mocap synth` at full size: the
 // issue's requirement (mean IoU >= 0.97 against the truth masks with noise, shadows and lighting
-// change) measured on 1024 px JPEG frames, where compression shifts the raw boundary.
+// change) measured on 1024 px JPEG frames, where compression shifts the raw boundary; and on the
+// real video of the Pose2Sim demo (skipped when that third-party data is absent).
 #include "recon/silhouette/silhouette_stage.h"
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
+#include <string>
+#include <system_error>
+#include <vector>
 
+#include <opencv2/imgproc.hpp>
+
+#include "recon/camera/calibration_import.h"
+#include "recon/camera/calibration_io.h"
 #include "recon/capture/capture.h"
 #include "recon/synth/synth_capture.h"
 #include "tests/support/test_data.h"
@@ -73,6 +82,67 @@ TEST(SilhouetteStageTest, RealisticJpegCaptureMeetsTheIouRequirement) {
   options.lossy_refine_band = 0;
   const Measured raw = RunStage(dir, options, "unrefined");
   EXPECT_GT(refined.mean, raw.mean + 0.01);
+}
+
+constexpr char kDemo[] = "pose2sim-demo/Demo_SinglePerson";
+
+// A capture folder for the Pose2Sim demo: its calibration converted, its videos linked.
+Result<fs::path> MakeDemoCapture(const fs::path& calib, const fs::path& videos) {
+  QualisysReadOptions qo;
+  qo.video_dir = videos;
+  MOCAP_ASSIGN_OR_RETURN(const std::vector<Camera> cameras, ReadQualisysCalibration(calib, qo));
+  const fs::path dir = ScratchDir("silhouette_stage_demo");
+  MOCAP_RETURN_IF_ERROR(WriteEasyMocapCalibration(cameras, dir / "intri.yml", dir / "extri.yml"));
+  std::error_code ec;
+  fs::create_directories(dir / "videos", ec);
+  for (const Camera& c : cameras) {
+    fs::create_symlink(videos / (c.name + ".mp4"), dir / "videos" / (c.name + ".mp4"), ec);
+    if (ec) return Internal("cannot link the video of camera " + c.name + ": " + ec.message());
+  }
+  return dir;
+}
+
+// The real four-camera video without plates (one person walking on the spot on a black
+// platform, a bystander standing still): the learned masks hold one person-sized component.
+TEST(SilhouetteStageTest, RealVideoMasksHoldOnePerson) {
+  MOCAP_REQUIRE_SHARED_FILE(calib, std::string(kDemo) + "/calibration/Calib.qca.txt");
+  MOCAP_REQUIRE_SHARED_FILE(video, std::string(kDemo) + "/videos/cam01.mp4");
+  auto dir = MakeDemoCapture(calib, video.parent_path());
+  ASSERT_TRUE(dir.ok()) << dir.status().ToString();
+  CaptureOptions co;
+  co.frame_step = 5;  // 20 of the 100 frames, learned from and masked
+  auto capture = Capture::Open(*dir, co);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  ASSERT_EQ(capture->num_cameras(), 4);
+  auto source = SilhouetteSource::Create(*capture, SilhouetteStageOptions());
+  ASSERT_TRUE(source.ok()) << source.status().ToString();
+  int good = 0, total = 0;
+  for (int c = 0; c < capture->num_cameras(); ++c) {
+    ASSERT_EQ((*source)->method(c), "learned");
+    int camera_good = 0;
+    for (int k = 0; k < capture->num_frames(); ++k) {
+      auto mask = (*source)->Mask(c, k);
+      ASSERT_TRUE(mask.ok()) << mask.status().ToString();
+      cv::Mat labels, stats, centroids;
+      const int n = cv::connectedComponentsWithStats(*mask, labels, stats, centroids, 8, CV_32S);
+      int largest = 0;
+      for (int i = 1; i < n; ++i) largest = std::max(largest, stats.at<int>(i, cv::CC_STAT_AREA));
+      const double share = largest / std::max(1.0, static_cast<double>(cv::countNonZero(*mask)));
+      // The person is about 900 px tall in these 1080 x 1920 views: 40-250 thousand pixels,
+      // and the main component holds at least 80% of the mask (the rest: fragments of it, the
+      // platform's reflections).
+      const bool one_person = share >= 0.8 && largest >= 40000 && largest <= 250000;
+      camera_good += one_person;
+      ++total;
+    }
+    std::printf("camera %s: %d of %d frames with one person-sized component\n",
+                capture->cameras()[c].name.c_str(), camera_good, capture->num_frames());
+    good += camera_good;
+  }
+  // Measured 63 of 80 (cam01 6 of 20: the black shorts cross the black platform, and the
+  // platform's light makes a second region; the other views 17-20 of 20). MOG2, the earlier
+  // default, gave 47 of 80 by the same count.
+  EXPECT_GE(good, 0.75 * total);
 }
 
 }  // namespace

@@ -260,11 +260,17 @@ TEST_F(SilhouetteTest, LearnedModelOnAMovingSubject) {
   const int num_cameras = renderer_->num_cameras();
   std::vector<std::vector<RenderedView>> frames;
   for (int f = 0; f < kNumFrames; ++f) frames.push_back(RenderFrame(f, Gain(f), 3.0));
-  for (const auto method :
-       {BackgroundModelOptions::Method::kMog2, BackgroundModelOptions::Method::kKnn}) {
+  using Method = BackgroundModelOptions::Method;
+  auto name = [](Method m) {
+    return m == Method::kMog2 ? "MOG2" : m == Method::kKnn ? "KNN" : "quiet median";
+  };
+  for (const auto method : {Method::kMog2, Method::kKnn, Method::kQuietMedian}) {
     BackgroundModelOptions options;
     options.method = method;
     options.history = kNumFrames;  // every learned frame counts
+    // The Gaussian mixtures with the cleaning they were measured with (CleanMask's own defaults);
+    // the quiet median with the learned models' default, LearnedModelCleaning().
+    if (method != Method::kQuietMedian) options.clean = SilhouetteOptions();
     double total = 0;
     for (int c = 0; c < num_cameras; ++c) {
       auto model = BackgroundModel::Create(options);
@@ -277,21 +283,116 @@ TEST_F(SilhouetteTest, LearnedModelOnAMovingSubject) {
         ASSERT_TRUE(mask.ok()) << mask.status().ToString();
         sum += MaskIoU(*mask, frames[f][c].mask);
       }
-      std::printf("%s camera %s: mean IoU %.4f over %d frames\n",
-                  method == BackgroundModelOptions::Method::kMog2 ? "MOG2" : "KNN",
+      std::printf("%s camera %s: mean IoU %.4f over %d frames\n", name(method),
                   (*cameras_)[c].name.c_str(), sum / kNumFrames, kNumFrames);
       total += sum / kNumFrames;
     }
     const double mean = total / num_cameras;
-    std::printf("%s all cameras: mean IoU %.4f\n",
-                method == BackgroundModelOptions::Method::kMog2 ? "MOG2" : "KNN", mean);
-    // Measured 0.944 (MOG2) and 0.928 (KNN) against 0.980 for the plates. The learned models
-    // lose where the person dwells: a camera that sees the subject walk along its line of sight
-    // has the same pixels covered in many of the 20 frames (the worst views: 0.87 to 0.91), and
-    // those become background. The bounds leave about 0.025 of margin for KNN's random sampling
-    // (seeded, but sensitive to any change of the frames).
-    EXPECT_GE(mean, method == BackgroundModelOptions::Method::kMog2 ? 0.92 : 0.90);
+    std::printf("%s all cameras: mean IoU %.4f\n", name(method), mean);
+    // Measured 0.948 (MOG2), 0.928 (KNN) and 0.957 (quiet median) against 0.980 for the
+    // plates. The Gaussian mixtures lose where the person dwells: a camera that sees the subject
+    // walk along its line of sight has the same pixels covered in many of the 20 frames (the
+    // worst views: 0.87 to 0.91), and those become background; the quiet median takes those
+    // pixels from the frames where nothing moves near them. The bounds leave about 0.02 of margin
+    // (KNN's random sampling is seeded, but sensitive to any change of the frames).
+    EXPECT_GE(mean, method == Method::kKnn ? 0.90 : method == Method::kMog2 ? 0.92 : 0.935);
   }
+}
+
+// A person who stands at one place in most frames, shifting a little from frame to frame, then
+// steps away: the per-pixel median there is the person, the quiet median the background.
+TEST(QuietPlateTest, RecoversTheBackgroundWhereThePersonDwells) {
+  constexpr int kFrames = 20, kDwell = 14, kW = 240, kH = 320;
+  cv::Mat background(kH, kW, CV_8UC3);
+  cv::randu(background, cv::Scalar::all(40), cv::Scalar::all(220));
+  cv::GaussianBlur(background, background, cv::Size(0, 0), 2.0);  // a textured wall
+  std::vector<cv::Mat> frames;
+  for (int t = 0; t < kFrames; ++t) {
+    cv::Mat f = background.clone();
+    // Frames 0..13 at (80, 120), then at (180, 250), far away, swaying by up to 6 px (a person
+    // who stands still is background to any learned model).
+    const cv::Point sway((t % 4) * 2, (t % 3) * 2);
+    const cv::Point centre = (t < kDwell ? cv::Point(80, 120) : cv::Point(180, 250)) + sway;
+    // The body: bands of shading 4 px apart that move with it, so that its inside changes when
+    // it sways, as a body's shading does.
+    cv::Mat body(kH, kW, CV_8UC1, cv::Scalar(0));
+    cv::ellipse(body, centre, cv::Size(25, 50), 0, 0, 360, cv::Scalar(255), cv::FILLED);
+    for (int y = 0; y < kH; ++y) {
+      const bool dark = ((y - centre.y + 1000) / 4) % 2 == 0;
+      f.row(y).setTo(dark ? cv::Scalar(70, 100, 180) : cv::Scalar(100, 135, 215), body.row(y));
+    }
+    AddImageNoise(&f, 3.0, static_cast<uint32_t>(100 + t));
+    frames.push_back(f);
+  }
+  // Where the person dwells: the ellipse's core, covered in every one of the first 14 frames.
+  const cv::Rect dwell(70, 90, 20, 50);
+  // The mean absolute error over the core's pixels and channels (grey levels).
+  auto error = [&](const cv::Mat& plate) {
+    cv::Mat diff;
+    cv::absdiff(plate(dwell), background(dwell), diff);
+    const cv::Scalar m = cv::mean(diff);
+    return (m[0] + m[1] + m[2]) / 3;
+  };
+  BackgroundModelOptions options;
+  auto plate = EstimateQuietPlate(frames, options);
+  ASSERT_TRUE(plate.ok()) << plate.status().ToString();
+  // The median of 2 quiet frames of noise sigma 3: a mean absolute error of about 2 grey levels;
+  // 4 allows for the frames' noise and none of the person's colour (measured 2.4 against 30
+  // for the median of all frames).
+  std::printf("quiet plate: error %.2f grey levels where the person dwells\n", error(*plate));
+  EXPECT_LT(error(*plate), 4.0);
+  // The per-pixel median of all frames is the person there: the test can tell the two apart.
+  options.quiet_fraction = 1.0;
+  auto median = EstimateQuietPlate(frames, options);
+  ASSERT_TRUE(median.ok()) << median.status().ToString();
+  std::printf("median of all frames: error %.2f\n", error(*median));
+  EXPECT_GT(error(*median), 20.0);
+
+  // Through the model: the masks of the dwelling frames hold the person and nothing else.
+  auto model = BackgroundModel::Create(BackgroundModelOptions());
+  ASSERT_TRUE(model.ok()) << model.status().ToString();
+  for (const cv::Mat& f : frames) ASSERT_TRUE((*model)->Learn(f).ok());
+  ASSERT_TRUE((*model)->Finish().ok());
+  EXPECT_FALSE((*model)->Learn(frames[0]).ok()) << "learning after Finish";
+  cv::Mat truth(kH, kW, CV_8UC1, cv::Scalar(0));
+  cv::ellipse(truth, cv::Point(80, 120), cv::Size(25, 50), 0, 0, 360, cv::Scalar(255), cv::FILLED);
+  auto mask = (*model)->Mask(frames[0]);
+  ASSERT_TRUE(mask.ok()) << mask.status().ToString();
+  // Measured 0.995: the ellipse's boundary, blurred by the default pre-blur, decides the rest.
+  std::printf("mask IoU %.4f\n", MaskIoU(*mask, truth));
+  EXPECT_GT(MaskIoU(*mask, truth), 0.97);
+
+  EXPECT_FALSE(EstimateQuietPlate({frames[0]}, BackgroundModelOptions()).ok()) << "one frame";
+  EXPECT_FALSE(
+      EstimateQuietPlate({frames[0], cv::Mat(10, 10, CV_8UC3)}, BackgroundModelOptions()).ok())
+      << "sizes differ";
+  BackgroundModelOptions bad;
+  bad.quiet_fraction = 0;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = BackgroundModelOptions();
+  bad.quiet_window = 0.9;
+  EXPECT_FALSE(bad.Validate().ok());
+}
+
+// Sizes given for a 1920 px view scale to the view; small closings vanish.
+TEST(ScaledToImageTest, ScalesSizesByTheLargerSide) {
+  SilhouetteOptions o = LearnedModelCleaning();
+  ASSERT_EQ(o.size_reference, 1920.0);
+  const SilhouetteOptions same = ScaledToImage(o, cv::Size(1080, 1920));
+  EXPECT_EQ(same.close_radius, o.close_radius);
+  EXPECT_EQ(same.median_size, o.median_size);
+  EXPECT_EQ(same.size_reference, 0.0);
+  const SilhouetteOptions half = ScaledToImage(o, cv::Size(960, 540));
+  EXPECT_EQ(half.close_radius, 5);
+  EXPECT_EQ(half.open_radius, 1);
+  EXPECT_DOUBLE_EQ(half.blur_sigma, 1.0);
+  EXPECT_EQ(half.median_size, 3);
+  EXPECT_EQ(half.min_component_area, 5);
+  const SilhouetteOptions small = ScaledToImage(o, cv::Size(320, 320));
+  EXPECT_EQ(small.close_radius, 0) << "1.7 px of closing is none";
+  EXPECT_EQ(small.median_size, 0);
+  SilhouetteOptions own;  // size_reference 0: unchanged
+  EXPECT_EQ(ScaledToImage(own, cv::Size(4000, 3000)).attach_distance, own.attach_distance);
 }
 
 TEST_F(SilhouetteTest, BadInputsAreErrors) {

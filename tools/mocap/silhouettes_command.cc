@@ -2,7 +2,11 @@
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
+#include <functional>
 #include <iostream>
+#include <memory>
+#include <string>
+#include <vector>
 
 #include "recon/silhouette/silhouette_stage.h"
 #include "tools/mocap/capture_flags.h"
@@ -25,17 +29,48 @@ void AddSilhouettesCommand(CLI::App& app, Context& context) {
   cmd->add_flag("--no-plates", *no_plates, "ignore background/ plates and learn a model");
   cmd->add_option("--learn-frames", opts->learn_frames, "frames to learn a background from")
       ->capture_default_str();
-  cmd->add_option("--chroma-threshold", opts->plate.chroma_threshold,
-                  "chromaticity distance that makes a pixel foreground")
+  // The cleaning flags apply to both paths; each shows the learned model's default. Sizes of the
+  // learned model's cleaning are for a 1920 px view and scale with each view's size.
+  auto given = std::make_shared<std::vector<std::function<void(SilhouetteOptions*)>>>();
+  auto clean_option = [&](const std::string& name, auto member, const std::string& help) {
+    auto* learned = &(opts->learned.clean.*member);
+    auto* opt = cmd->add_option(name, *learned, help)->capture_default_str();
+    given->push_back([opt, learned, member](SilhouetteOptions* plate) {
+      if (opt->count() > 0) plate->*member = *learned;
+    });
+    return opt;
+  };
+  clean_option("--chroma-threshold", &SilhouetteOptions::chroma_threshold,
+               "chromaticity distance that makes a pixel foreground (grey levels)");
+  clean_option("--shadow-ratio", &SilhouetteOptions::shadow_min_ratio,
+               "darkest brightness ratio still taken as shadow");
+  clean_option("--blur", &SilhouetteOptions::blur_sigma,
+               "Gaussian pre-blur of image and background (px; learned: of a 1920 px view)");
+  clean_option("--median", &SilhouetteOptions::median_size,
+               "median filter of the raw mask (px, odd; learned: of a 1920 px view)");
+  clean_option("--open-radius", &SilhouetteOptions::open_radius,
+               "opening radius (px; learned: of a 1920 px view)");
+  clean_option("--close-radius", &SilhouetteOptions::close_radius,
+               "closing radius (px; learned: of a 1920 px view)");
+  clean_option("--hole-fraction", &SilhouetteOptions::max_hole_fraction,
+               "fill holes up to this fraction of the mask's area")
+      ->check(CLI::Range(0.0, 1.0));
+  cmd->add_option("--quiet-fraction", opts->learned.quiet_fraction,
+                  "quiet median: share of the frames, least moving at a pixel, whose median is "
+                  "its background")
+      ->check(CLI::Range(0.01, 1.0))
       ->capture_default_str();
-  cmd->add_option("--shadow-ratio", opts->plate.shadow_min_ratio,
-                  "darkest brightness ratio still taken as shadow")
+  cmd->add_option("--quiet-window", opts->learned.quiet_window,
+                  "quiet median: window of the local motion, as a fraction of the view's size")
+      ->check(CLI::Range(0.001, 0.5))
       ->capture_default_str();
-  cmd->add_option("--open-radius", opts->plate.open_radius, "opening radius (px)")
+  auto method = std::make_shared<std::string>("quiet");
+  cmd->add_option("--learn-method", *method,
+                  "background model for cameras without a plate: quiet (median of the frames "
+                  "with least local motion), mog2 or knn")
+      ->check(CLI::IsMember({"quiet", "mog2", "knn"}))
       ->capture_default_str();
-  cmd->add_option("--close-radius", opts->plate.close_radius, "closing radius (px)")
-      ->capture_default_str();
-  cmd->callback([flags, opts, out, no_plates, &context] {
+  cmd->callback([flags, opts, out, no_plates, method, given, &context] {
     auto co = ToCaptureOptions(*flags);
     if (!co.ok()) {
       std::cerr << "mocap silhouettes: " << co.status().message() << "\n";
@@ -50,7 +85,10 @@ void AddSilhouettesCommand(CLI::App& app, Context& context) {
     }
     SilhouetteStageOptions o = *opts;
     o.use_plates = !*no_plates;
-    o.learned.clean = o.plate;  // one set of cleaning parameters for both paths
+    for (const auto& apply : *given) apply(&o.plate);
+    o.learned.method = *method == "mog2"  ? BackgroundModelOptions::Method::kMog2
+                       : *method == "knn" ? BackgroundModelOptions::Method::kKnn
+                                          : BackgroundModelOptions::Method::kQuietMedian;
     TerminalProgress progress(context.cancel);
     auto report = WriteSilhouettes(*capture, o, *out, progress.sink());
     progress.Finish();
