@@ -3,7 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <string>
+#include <system_error>
+#include <thread>
+#include <tuple>
 
 namespace mocap {
 
@@ -77,6 +81,50 @@ struct KuhnTables {
 const KuhnTables& Tables() {
   static const KuhnTables tables;
   return tables;
+}
+
+// The triangles of a whole cube per inside mask (bit c set if corner c is inside), the six
+// tetrahedra's in the order of the tetrahedra: the crossed cube edges in the order of their
+// first use, and each triangle as three indices into them.
+struct CubeCases {
+  struct Edge {
+    uint8_t lo, hi;  // cube corners, lo's offset bits a subset of hi's
+  };
+  struct Case {
+    std::vector<Edge> edges;
+    std::vector<std::array<uint8_t, 3>> triangles;
+  };
+  Case cases[256];
+
+  CubeCases() {
+    const KuhnTables& tables = Tables();
+    for (int mask = 1; mask < 255; ++mask) {
+      Case& c = cases[mask];
+      for (int t = 0; t < 6; ++t) {
+        int tmask = 0;
+        for (int v = 0; v < 4; ++v) tmask |= ((mask >> tables.corners[t][v]) & 1) << v;
+        for (const TetTriangle& tri : tables.triangles[t][tmask]) {
+          std::array<uint8_t, 3> local;
+          for (int e = 0; e < 3; ++e) {
+            int a = tables.corners[t][tri.in[e]], b = tables.corners[t][tri.out[e]];
+            if ((a & b) != a) std::swap(a, b);
+            size_t n = 0;
+            while (n < c.edges.size() && !(c.edges[n].lo == a && c.edges[n].hi == b)) ++n;
+            if (n == c.edges.size()) {
+              c.edges.push_back({static_cast<uint8_t>(a), static_cast<uint8_t>(b)});
+            }
+            local[e] = static_cast<uint8_t>(n);
+          }
+          c.triangles.push_back(local);
+        }
+      }
+    }
+  }
+};
+
+const CubeCases& Cases() {
+  static const CubeCases cases;
+  return cases;
 }
 
 TriMesh Extract(const ScalarGrid& grid, double iso, const EdgeCrossingFn* crossing) {
@@ -167,7 +215,287 @@ TriMesh Extract(const ScalarGrid& grid, double iso, const EdgeCrossingFn* crossi
   return mesh;
 }
 
+// Per-sample and per-edge caches of two consecutive layers of samples (z and z + 1), for
+// marching cubes layer by layer. Each entry carries the layer it was written for (offset by an
+// epoch, so that the storage serves one call after another), so that a layer's storage is
+// reused two layers later without being cleared.
+class LayerCaches {
+ public:
+  // Prepares the caches for a lattice of nx * ny samples a layer and nz layers.
+  void Begin(int nx, int ny, int nz) {
+    const size_t layer_size = static_cast<size_t>(nx) * ny;
+    if (layer_size != layer_size_ || nx != nx_ ||
+        epoch_ > std::numeric_limits<int>::max() / 2 - nz - 2) {
+      nx_ = nx;
+      layer_size_ = layer_size;
+      value_layer_.assign(2 * layer_size_, -1);
+      value_.assign(2 * layer_size_, 0.0);
+      edges_.assign(2 * layer_size_ * 8, EdgeEntry{-1, -1});
+      epoch_ = 0;
+    } else {
+      epoch_ += last_nz_ + 2;  // above every layer stamped so far
+    }
+    last_nz_ = nz;
+  }
+  // The slot of sample (i, j) of layer z.
+  size_t Slot(int i, int j, int z) const {
+    return static_cast<size_t>(z & 1) * layer_size_ + static_cast<size_t>(j) * nx_ + i;
+  }
+  // The cached value of sample (i, j, z), or nullptr.
+  double* Value(int i, int j, int z) {
+    const size_t s = Slot(i, j, z);
+    return value_layer_[s] == epoch_ + z ? &value_[s] : nullptr;
+  }
+  double Store(int i, int j, int z, double v) {
+    const size_t s = Slot(i, j, z);
+    value_layer_[s] = epoch_ + z;
+    value_[s] = v;
+    return v;
+  }
+  // The vertex id of the edge of direction `code` whose lower sample is (i, j, z); -1 if none.
+  int& EdgeId(int i, int j, int z, int code) {
+    EdgeEntry& e = edges_[Slot(i, j, z) * 8 + code];
+    if (e.layer != epoch_ + z) e = {epoch_ + z, -1};
+    return e.id;
+  }
+
+ private:
+  struct EdgeEntry {
+    int layer;
+    int id;
+  };
+  int nx_ = 0;
+  size_t layer_size_ = 0;
+  int epoch_ = 0, last_nz_ = 0;
+  std::vector<int> value_layer_;
+  std::vector<double> value_;
+  std::vector<EdgeEntry> edges_;
+};
+
+// What marching a run of cube layers produced, with vertex ids of its own.
+struct SlabOutput {
+  std::vector<double> vertices;  // 3 per vertex
+  std::vector<int> faces;        // 3 per face
+  // The vertices on edges that lie in the planes z = bottom_z and z = top_z, which the slabs
+  // below and above may share: (edge key (j * nx + i) * 8 + code of the lower sample, vertex).
+  std::vector<std::pair<size_t, int>> bottom, top;
+  LayerCaches cache;
+};
+
+// Marches the cubes [begin, end) (in scan order) into `out`; see ExtractIsoSurfaceInCubes.
+void MarchCubes(const SampleLattice& lattice, const std::array<int, 3>* begin,
+                const std::array<int, 3>* end, const SampleFieldFn& field, double iso,
+                const EdgeCrossingFn& crossing, int bottom_z, int top_z, SlabOutput* out) {
+  const int nx = lattice.dims[0], ny = lattice.dims[1], nz = lattice.dims[2];
+  const CubeCases& cases = Cases();
+  LayerCaches& cache = out->cache;
+  cache.Begin(nx, ny, nz);
+  std::vector<double>& vertices = out->vertices;
+  std::vector<int>& faces = out->faces;
+  vertices.clear();
+  faces.clear();
+  out->bottom.clear();
+  out->top.clear();
+  auto value_at = [&](int i, int j, int z) {
+    if (const double* v = cache.Value(i, j, z)) return *v;
+    return cache.Store(i, j, z, field(i, j, z));
+  };
+  for (const std::array<int, 3>* q = begin; q != end; ++q) {
+    const int i = (*q)[0], j = (*q)[1], k = (*q)[2];
+    double v[8];
+    int mask = 0;
+    for (int c = 0; c < 8; ++c) {
+      const int ci = i + (c & 1), cj = j + ((c >> 1) & 1), ck = k + ((c >> 2) & 1);
+      v[c] = value_at(ci, cj, ck);
+      // Samples on the lattice's boundary are outside, as in the dense extraction.
+      const bool boundary =
+          ci == 0 || cj == 0 || ck == 0 || ci == nx - 1 || cj == ny - 1 || ck == nz - 1;
+      if (!boundary && v[c] < iso) mask |= 1 << c;
+    }
+    if (mask == 0 || mask == 255) continue;
+    const CubeCases::Case& cube = cases.cases[mask];
+    int ids[19];
+    for (size_t e = 0; e < cube.edges.size(); ++e) {
+      const int a = cube.edges[e].lo, b = cube.edges[e].hi;
+      const int li = i + (a & 1), lj = j + ((a >> 1) & 1), lk = k + ((a >> 2) & 1);
+      const int code = a ^ b;
+      int& id = cache.EdgeId(li, lj, lk, code);
+      if (id < 0) {
+        const Vec3 pa = lattice.origin + lattice.spacing * Vec3(li, lj, lk);
+        const Vec3 pb = lattice.origin +
+                        lattice.spacing * Vec3(i + (b & 1), j + ((b >> 1) & 1), k + ((b >> 2) & 1));
+        const double fa = v[a], fb = v[b];
+        double t = crossing ? crossing(pa, pb, fa, fb) : (iso - fa) / (fb - fa);
+        if (!std::isfinite(t)) t = 0.5;
+        t = std::clamp(t, 0.001, 0.999);
+        id = static_cast<int>(vertices.size() / 3);
+        const Vec3 p = pa + t * (pb - pa);
+        vertices.push_back(p.x());
+        vertices.push_back(p.y());
+        vertices.push_back(p.z());
+        if (code < 4 && (lk == bottom_z || lk == top_z)) {
+          const size_t key = (static_cast<size_t>(lj) * nx + li) * 8 + code;
+          (lk == bottom_z ? out->bottom : out->top).emplace_back(key, id);
+        }
+      }
+      ids[e] = id;
+    }
+    for (const std::array<uint8_t, 3>& tri : cube.triangles) {
+      faces.push_back(ids[tri[0]]);
+      faces.push_back(ids[tri[1]]);
+      faces.push_back(ids[tri[2]]);
+    }
+  }
+}
+
 }  // namespace
+
+Status SampleLattice::Validate() const {
+  if (!(spacing > 0) || !std::isfinite(spacing)) {
+    return InvalidArgument("sample lattice: spacing " + std::to_string(spacing) +
+                           " is not positive and finite");
+  }
+  if (dims[0] < 0 || dims[1] < 0 || dims[2] < 0) {
+    return InvalidArgument("sample lattice: negative dimensions");
+  }
+  if (!origin.allFinite()) return InvalidArgument("sample lattice: origin is not finite");
+  return Status::Ok();
+}
+
+Result<TriMesh> ExtractIsoSurfaceInCubes(const SampleLattice& lattice,
+                                         const std::vector<std::array<int, 3>>& cubes,
+                                         const SampleFieldFn& field, double iso,
+                                         const EdgeCrossingFn& crossing, int num_threads) {
+  MOCAP_RETURN_IF_ERROR(lattice.Validate());
+  if (num_threads < 1) {
+    return InvalidArgument("ExtractIsoSurfaceInCubes: num_threads " + std::to_string(num_threads) +
+                           " is not positive");
+  }
+  if (!field) return InvalidArgument("ExtractIsoSurfaceInCubes: no field");
+  TriMesh mesh;
+  mesh.V.resize(0, 3);
+  mesh.F.resize(0, 3);
+  const int nx = lattice.dims[0], ny = lattice.dims[1], nz = lattice.dims[2];
+  for (size_t c = 0; c < cubes.size(); ++c) {
+    const std::array<int, 3>& q = cubes[c];
+    if (q[0] < 0 || q[1] < 0 || q[2] < 0 || q[0] + 1 >= nx || q[1] + 1 >= ny || q[2] + 1 >= nz) {
+      return OutOfRange("ExtractIsoSurfaceInCubes: cube " + std::to_string(c) + " (" +
+                        std::to_string(q[0]) + ", " + std::to_string(q[1]) + ", " +
+                        std::to_string(q[2]) + ") is outside the lattice of " + std::to_string(nx) +
+                        "x" + std::to_string(ny) + "x" + std::to_string(nz) + " samples");
+    }
+  }
+  if (cubes.empty()) return mesh;
+  // The cubes in scan order (z slowest, x fastest), the order of the dense extraction: the same
+  // order of faces and of the vertices' first use. Sorted input is taken as it is.
+  auto before = [](const std::array<int, 3>& a, const std::array<int, 3>& b) {
+    return std::tie(a[2], a[1], a[0]) < std::tie(b[2], b[1], b[0]);
+  };
+  const std::vector<std::array<int, 3>>* order = &cubes;
+  std::vector<std::array<int, 3>> sorted;
+  if (std::adjacent_find(cubes.begin(), cubes.end(), [&](const auto& a, const auto& b) {
+        return !before(a, b);
+      }) != cubes.end()) {
+    sorted = cubes;
+    std::sort(sorted.begin(), sorted.end(), before);
+    sorted.erase(std::unique(sorted.begin(), sorted.end()), sorted.end());
+    order = &sorted;
+  }
+
+  // The mesh is built in storage kept per calling thread from one call to the next and copied
+  // out at its exact size: a surface is extracted frame after frame, and fresh memory costs a
+  // page fault per 4 KiB when first written, far more than the copy on some virtual machines.
+  thread_local std::vector<SlabOutput> thread_slabs;
+  std::vector<SlabOutput>& slabs = thread_slabs;
+  const std::array<int, 3>* first = order->data();
+  const size_t n = order->size();
+  // Slabs of whole layers with about as many cubes each.
+  std::vector<size_t> cut = {0};
+  const int parts = std::max(1, std::min(num_threads, static_cast<int>(n / 1024) + 1));
+  for (int s = 1; s < parts; ++s) {
+    size_t c = std::max(cut.back(), n * s / parts);
+    while (c > 0 && c < n && first[c][2] == first[c - 1][2]) ++c;
+    if (c > cut.back() && c < n) cut.push_back(c);
+  }
+  cut.push_back(n);
+  const int num_slabs = static_cast<int>(cut.size()) - 1;
+  if (static_cast<int>(slabs.size()) < num_slabs) slabs.resize(num_slabs);
+  auto march = [&](int s) {
+    const int bottom = num_slabs == 1 ? -1 : first[cut[s]][2];
+    const int top = num_slabs == 1 ? -1 : first[cut[s + 1] - 1][2] + 1;
+    MarchCubes(lattice, first + cut[s], first + cut[s + 1], field, iso, crossing, bottom, top,
+               &slabs[s]);
+  };
+  if (num_slabs == 1) {
+    march(0);
+    const SlabOutput& only = slabs[0];
+    mesh.V = Eigen::Map<const Points3>(only.vertices.data(),
+                                       static_cast<Eigen::Index>(only.vertices.size() / 3), 3);
+    mesh.F = Eigen::Map<const Faces3>(only.faces.data(),
+                                      static_cast<Eigen::Index>(only.faces.size() / 3), 3);
+  } else {
+    try {
+      std::vector<std::thread> workers;
+      for (int s = 1; s < num_slabs; ++s) workers.emplace_back(march, s);
+      march(0);
+      for (std::thread& w : workers) w.join();
+    } catch (const std::system_error& e) {
+      return Internal(std::string("ExtractIsoSurfaceInCubes: cannot start threads: ") + e.what());
+    }
+    // Renumber: the vertices of each slab in its order, except those on the plane it shares
+    // with the slab below, which that slab made first; this is the order of one pass.
+    size_t total_vertices = 0, total_faces = 0;
+    for (int s = 0; s < num_slabs; ++s) {
+      total_vertices += slabs[s].vertices.size() / 3;
+      total_faces += slabs[s].faces.size() / 3;
+    }
+    thread_local std::vector<double> thread_vertices;
+    std::vector<double>& vertices = thread_vertices;
+    vertices.clear();
+    vertices.reserve(3 * total_vertices);
+    mesh.F.resize(static_cast<Eigen::Index>(total_faces), 3);
+    std::vector<int> remap;
+    std::vector<std::pair<size_t, int>> below;  // the top plane of the previous slab, global ids
+    int below_z = -1;
+    Eigen::Index next_face = 0;
+    for (int s = 0; s < num_slabs; ++s) {
+      SlabOutput& slab = slabs[s];
+      const int local = static_cast<int>(slab.vertices.size() / 3);
+      remap.assign(local, -1);
+      if (first[cut[s]][2] == below_z) {
+        for (const auto& [key, id] : slab.bottom) {
+          const auto it = std::lower_bound(below.begin(), below.end(), std::make_pair(key, -1));
+          if (it != below.end() && it->first == key) remap[id] = it->second;
+        }
+      }
+      for (int v = 0; v < local; ++v) {
+        if (remap[v] >= 0) continue;
+        remap[v] = static_cast<int>(vertices.size() / 3);
+        vertices.insert(vertices.end(), slab.vertices.begin() + 3 * v,
+                        slab.vertices.begin() + 3 * v + 3);
+      }
+      for (size_t f = 0; f < slab.faces.size(); f += 3, ++next_face) {
+        int* row = mesh.F.row(next_face).data();
+        row[0] = remap[slab.faces[f]];
+        row[1] = remap[slab.faces[f + 1]];
+        row[2] = remap[slab.faces[f + 2]];
+      }
+      below.clear();
+      for (const auto& [key, id] : slab.top) below.emplace_back(key, remap[id]);
+      std::sort(below.begin(), below.end());
+      below_z = first[cut[s + 1] - 1][2] + 1;
+    }
+    mesh.V = Eigen::Map<const Points3>(vertices.data(),
+                                       static_cast<Eigen::Index>(vertices.size() / 3), 3);
+    if (vertices.capacity() > (size_t{64} << 20)) std::vector<double>().swap(vertices);
+  }
+  // Do not hold on to far more than a surface needs.
+  for (SlabOutput& slab : slabs) {
+    if (slab.vertices.capacity() > (size_t{64} << 20)) std::vector<double>().swap(slab.vertices);
+    if (slab.faces.capacity() > (size_t{64} << 20)) std::vector<int>().swap(slab.faces);
+  }
+  return mesh;
+}
 
 ScalarGrid ScalarGrid::Filled(const Vec3& origin, double spacing, const std::array<int, 3>& dims,
                               double fill) {

@@ -57,4 +57,37 @@ TriMesh ExtractIsoSurface(const ScalarGrid& grid, double iso = 0.0);
 // instead of by linear interpolation.
 TriMesh ExtractIsoSurface(const ScalarGrid& grid, double iso, const EdgeCrossingFn& crossing);
 
+// The layout of a ScalarGrid without its values, for fields that are known only near the
+// surface: sample (i, j, k) sits at origin + spacing * (i, j, k).
+struct SampleLattice {
+  Vec3 origin = Vec3::Zero();           // position of sample (0, 0, 0) (metres)
+  double spacing = 1.0;                 // distance between neighbouring samples (metres)
+  std::array<int, 3> dims = {0, 0, 0};  // samples along x, y, z
+
+  // Checks that the spacing is positive and finite and that no dimension is negative.
+  Status Validate() const;
+};
+
+// The field's value at sample (i, j, k) of a SampleLattice.
+using SampleFieldFn = std::function<double(int i, int j, int k)>;
+
+// ExtractIsoSurface evaluated only in the listed cubes, for a surface that passes through few of
+// a large lattice's cubes. Cube (i, j, k) spans samples i..i+1, j..j+1, k..k+1, with
+// 0 <= i < dims[0] - 1 and so on. `field` is called once for each distinct corner of the listed
+// cubes (the values are cached per sample) and nowhere else; `crossing` places the vertices as
+// in ExtractIsoSurface, linear interpolation when empty. The cubes may come in any order and
+// more than once; cubes whose corners are all inside or all outside produce nothing. When
+// `cubes` holds every cube whose corners are not all alike, the result is exactly
+// ExtractIsoSurface's on the same field (the same vertices and faces in the same order), so
+// closed and 2-manifold; a mixed cube left out leaves a hole. With num_threads > 1 the layers of
+// cubes are split into up to that many slabs marched at the same time, and the result is the
+// same mesh; `field` and `crossing` must then be safe to call from several threads at once, and
+// are called once per slab for the samples and edges on the planes between slabs. Fails on a
+// cube outside the lattice, an invalid lattice or num_threads < 1.
+Result<TriMesh> ExtractIsoSurfaceInCubes(const SampleLattice& lattice,
+                                         const std::vector<std::array<int, 3>>& cubes,
+                                         const SampleFieldFn& field, double iso = 0.0,
+                                         const EdgeCrossingFn& crossing = EdgeCrossingFn(),
+                                         int num_threads = 1);
+
 }  // namespace mocap

@@ -3,9 +3,11 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 
+#include <omp.h>
 #include <Eigen/Eigenvalues>
 #include <opencv2/imgproc.hpp>
 
@@ -21,21 +23,20 @@ double Seconds(Clock::time_point since) {
   return std::chrono::duration<double>(Clock::now() - since).count();
 }
 
-// One view's camera and the distance transforms of its mask.
+// One view's camera, its mask's signed distance and a summed-area table of its foreground.
 struct View {
   const Camera* camera = nullptr;
-  // The distance transforms are computed only over `roi`, the foreground's bounding box grown
-  // by kRoiMargin pixels (clipped to the image): inside it they are exact (all foreground lies in
-  // it, and a ring of background surrounds the foreground wherever the image continues).
-  // Outside it every pixel is background and the distance to the foreground's bounding box
-  // (pixel centres) stands in for the distance to the foreground, a lower bound.
+  // The tables are computed only over `roi`, the foreground's bounding box grown by kRoiMargin
+  // pixels (clipped to the image): inside it the distances are exact (all foreground lies in it,
+  // and a ring of background surrounds the foreground wherever the image continues). Outside it
+  // every pixel is background and the distance to the foreground's bounding box (pixel centres)
+  // stands in for the distance to the foreground, a lower bound.
   static constexpr int kRoiMargin = 32;
   int width = 0, height = 0;
   cv::Rect roi;                                             // empty when the mask has no foreground
   double box_x0 = 0, box_y0 = 0, box_x1 = -1, box_y1 = -1;  // foreground's pixel-centre box
-  cv::Mat fg;                                               // CV_8UC1 over roi, 1 = foreground
-  cv::Mat dist_bg;            // CV_32F over roi, distance to the nearest background pixel centre
-  cv::Mat dist_fg_or_border;  // CV_32F over roi, min(distance to foreground, to image border)
+  // CV_32S, (roi.height + 1) x (roi.width + 1): foreground pixels above and left of each entry.
+  cv::Mat fg_sum;
   // CV_32F over roi, signed distance to the silhouette's edge (pixels, positive on background):
   // the edge lies half a pixel short of the nearest pixel centre of the other kind.
   cv::Mat signed_dist;
@@ -48,26 +49,27 @@ struct View {
     return std::hypot(std::max({box_x0 - x, x - box_x1, 0.0}),
                       std::max({box_y0 - y, y - box_y1, 0.0}));
   }
-  double BorderDistance(int x, int y) const {
-    return std::min(std::min(x + 0.5, width - 0.5 - x), std::min(y + 0.5, height - 0.5 - y));
-  }
-  bool Foreground(int x, int y) const {
-    return InRoi(x, y) && fg.at<uint8_t>(y - roi.y, x - roi.x) != 0;
-  }
-  // Distance (pixels) to the nearest foreground pixel centre or the image's border (lower bound).
-  double DistFgOrBorder(int x, int y) const {
-    if (InRoi(x, y)) return dist_fg_or_border.at<float>(y - roi.y, x - roi.x);
-    return std::min(BoxDistance(x, y), BorderDistance(x, y));
-  }
-  double DistBg(int x, int y) const {
-    return InRoi(x, y) ? dist_bg.at<float>(y - roi.y, x - roi.x) : 0.0;
-  }
   double SignedDist(int x, int y) const {
     return InRoi(x, y) ? signed_dist.at<float>(y - roi.y, x - roi.x) : BoxDistance(x, y) - 0.5;
+  }
+  // Foreground pixels in the image rectangle [x0, x1] x [y0, y1] (inclusive).
+  int64_t ForegroundIn(int x0, int y0, int x1, int y1) const {
+    x0 = std::max(x0, roi.x) - roi.x;
+    y0 = std::max(y0, roi.y) - roi.y;
+    x1 = std::min(x1, roi.x + roi.width - 1) - roi.x;
+    y1 = std::min(y1, roi.y + roi.height - 1) - roi.y;
+    if (x0 > x1 || y0 > y1) return 0;
+    const int* top = fg_sum.ptr<int>(y0);
+    const int* bottom = fg_sum.ptr<int>(y1 + 1);
+    return static_cast<int64_t>(bottom[x1 + 1]) - bottom[x0] - top[x1 + 1] + top[x0];
   }
   double focal = 1;      // mean focal length (pixels)
   bool pinhole = true;   // no distortion: projection by K alone (the fast path)
   double max_focal = 1;  // max(fx, fy) + |skew|, bounds the norm of K's upper 2 x 2 block
+  // Pinhole views: K (R p + T) of lattice point (i, j, k) is lattice0 + i dx + j dy + k dz, an
+  // affine function of the lattice index (SetLattice).
+  Vec3 lattice0 = Vec3::Zero(), lattice_dx = Vec3::Zero(), lattice_dy = Vec3::Zero(),
+       lattice_dz = Vec3::Zero();
 
   // Pixel of a world point and its camera-frame depth; false when not in front of the camera.
   bool Project(const Vec3& p, Eigen::Vector2d* px, double* depth) const {
@@ -81,8 +83,7 @@ struct View {
     return true;
   }
   bool InImage(const Eigen::Vector2d& px) const {
-    return px.x() >= -0.5 && px.y() >= -0.5 && px.x() < camera->width - 0.5 &&
-           px.y() < camera->height - 0.5;
+    return px.x() >= -0.5 && px.y() >= -0.5 && px.x() < width - 0.5 && px.y() < height - 0.5;
   }
 };
 
@@ -123,8 +124,7 @@ Result<std::vector<View>> MakeViews(const std::vector<Camera>& cameras,
     try {
       v.width = cameras[c].width;
       v.height = cameras[c].height;
-      const cv::Mat fg_full = masks[c] > 0;  // 255 on foreground
-      const cv::Rect box = cv::boundingRect(fg_full);
+      const cv::Rect box = cv::boundingRect(masks[c]);  // of the nonzero pixels
       if (box.width > 0 && box.height > 0) {
         v.box_x0 = box.x;
         v.box_y0 = box.y;
@@ -133,26 +133,20 @@ Result<std::vector<View>> MakeViews(const std::vector<Camera>& cameras,
         const int m = View::kRoiMargin;
         v.roi = cv::Rect(box.x - m, box.y - m, box.width + 2 * m, box.height + 2 * m) &
                 cv::Rect(0, 0, v.width, v.height);
-        const cv::Mat fg = fg_full(v.roi).clone();
+        const cv::Mat fg = masks[c](v.roi) > 0;  // 255 on foreground
         const cv::Mat bg = fg == 0;
-        v.fg = fg / 255;
+        cv::integral(fg / 255, v.fg_sum, CV_32S);
         // distanceTransform measures, for every nonzero pixel, the distance to the nearest zero.
-        cv::Mat dist_fg;
+        cv::Mat dist_fg, dist_bg;
         cv::distanceTransform(bg, dist_fg, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
-        cv::distanceTransform(fg, v.dist_bg, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
-        v.dist_fg_or_border.create(v.roi.size(), CV_32F);
+        cv::distanceTransform(fg, dist_bg, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
         v.signed_dist.create(v.roi.size(), CV_32F);
         for (int y = 0; y < v.roi.height; ++y) {
-          const uint8_t* f = v.fg.ptr<uint8_t>(y);
+          const uint8_t* f = fg.ptr<uint8_t>(y);
           const float* dfg = dist_fg.ptr<float>(y);
-          const float* dbg = v.dist_bg.ptr<float>(y);
-          float* dfb = v.dist_fg_or_border.ptr<float>(y);
+          const float* dbg = dist_bg.ptr<float>(y);
           float* sd = v.signed_dist.ptr<float>(y);
-          for (int x = 0; x < v.roi.width; ++x) {
-            dfb[x] =
-                std::min(dfg[x], static_cast<float>(v.BorderDistance(x + v.roi.x, y + v.roi.y)));
-            sd[x] = f[x] ? 0.5f - dbg[x] : dfg[x] - 0.5f;
-          }
+          for (int x = 0; x < v.roi.width; ++x) sd[x] = f[x] ? 0.5f - dbg[x] : dfg[x] - 0.5f;
         }
       }
     } catch (const cv::Exception& e) {
@@ -165,17 +159,59 @@ Result<std::vector<View>> MakeViews(const std::vector<Camera>& cameras,
   return views;
 }
 
-// The nearest pixel of a projected point, if the point is in the image.
-inline bool NearestPixel(const Camera& cam, const Eigen::Vector2d& px, int* x, int* y) {
-  if (!cam.InImage(px)) return false;
-  *x = std::min(cam.width - 1, std::max(0, static_cast<int>(std::lround(px.x()))));
-  *y = std::min(cam.height - 1, std::max(0, static_cast<int>(std::lround(px.y()))));
-  return true;
+struct Lattice {
+  Vec3 min = Vec3::Zero();
+  double spacing = 1;
+  std::array<int, 3> dims = {0, 0, 0};
+  Vec3 Point(int i, int j, int k) const { return min + spacing * Vec3(i + 0.5, j + 0.5, k + 0.5); }
+};
+
+// Sets the views' affine projection of the lattice's points (pinhole views only).
+void SetLattice(const Lattice& l, std::vector<View>* views) {
+  for (View& v : *views) {
+    if (!v.pinhole) continue;
+    const Camera& cam = *v.camera;
+    const Eigen::Matrix3d KR = cam.K * cam.R;
+    v.lattice0 = cam.K * cam.CamFromWorld(l.Point(0, 0, 0));
+    v.lattice_dx = l.spacing * KR.col(0);
+    v.lattice_dy = l.spacing * KR.col(1);
+    v.lattice_dz = l.spacing * KR.col(2);
+  }
+}
+
+// Pixel and camera-frame depth of lattice point (i, j, k) in a view; false when the point is not
+// in front of the camera or not in the image. Every per-point decision of the carving (and of
+// DenseCarve) goes through here, so that they all agree to the last bit.
+inline bool ProjectLatticePoint(const View& v, const Lattice& l, int i, int j, int k,
+                                Eigen::Vector2d* px, double* depth) {
+  if (v.pinhole) {
+    const Vec3 h = v.lattice0 + static_cast<double>(i) * v.lattice_dx +
+                   static_cast<double>(j) * v.lattice_dy + static_cast<double>(k) * v.lattice_dz;
+    if (!(h.z() > Camera::kMinDepth)) return false;
+    const double inv = 1.0 / h.z();
+    *px = Eigen::Vector2d(h.x() * inv, h.y() * inv);
+    *depth = h.z();
+  } else if (!v.Project(l.Point(i, j, k), px, depth)) {
+    return false;
+  }
+  return v.InImage(*px);
 }
 
 // The signed distance (pixels) at a projected point inside the image, bilinear between the
 // four nearest pixel centres (clamped at the image's border).
 inline double SignedDistanceAt(const View& v, const Eigen::Vector2d& px) {
+  // The common case first: all four pixels in the region of interest, no clamping. The offsets
+  // from the region's corner are exact (an integer subtracted from a smaller-or-equal double),
+  // so this gives exactly what the general case below gives.
+  const double fx = px.x() - v.roi.x, fy = px.y() - v.roi.y;
+  if (fx >= 0 && fy >= 0 && fx < v.roi.width - 1 && fy < v.roi.height - 1) {
+    const int cx = static_cast<int>(fx), cy = static_cast<int>(fy);
+    const double ax = fx - cx, ay = fy - cy;
+    const float* r0 = v.signed_dist.ptr<float>(cy);
+    const float* r1 = v.signed_dist.ptr<float>(cy + 1);
+    return (1 - ay) * ((1 - ax) * r0[cx] + ax * r0[cx + 1]) +
+           ay * ((1 - ax) * r1[cx] + ax * r1[cx + 1]);
+  }
   const int w = v.width, h = v.height;
   const double x = std::min(std::max(px.x(), 0.0), w - 1.0);
   const double y = std::min(std::max(px.y(), 0.0), h - 1.0);
@@ -193,11 +229,13 @@ inline double SignedDistanceAt(const View& v, const Eigen::Vector2d& px) {
          ay * ((1 - ax) * v.SignedDist(x0, y1) + ax * v.SignedDist(x1, y1));
 }
 
-// The silhouette field (metres, negative inside) at a point; see the header. `inside_value`
-// (minus the lattice spacing) stands for points that too few views see to be carved, and its
-// negation for points seen by fewer than min_views views.
-double FieldAt(const std::vector<View>& views, int tolerance, int min_views, double inside_value,
-               const Vec3& p) {
+// The silhouette field (metres, negative inside) at lattice point (i, j, k); see the header.
+// `inside_value` (minus the lattice spacing) stands for points that too few views see to be
+// carved, and its negation for points seen by fewer than min_views views. (Stopping at the
+// first view that carves a point would save little: most points evaluated one by one are corners
+// of the surface's cubes, whose field values the surface needs anyway.)
+double FieldAt(const std::vector<View>& views, const Lattice& l, int tolerance, int min_views,
+               double inside_value, int i, int j, int k) {
   double sd[64];
   double* values = sd;
   std::vector<double> heap;
@@ -206,27 +244,31 @@ double FieldAt(const std::vector<View>& views, int tolerance, int min_views, dou
     values = heap.data();
   }
   int seen = 0;
+  double largest = -std::numeric_limits<double>::infinity();
   for (const View& v : views) {
     Eigen::Vector2d px;
     double depth;
-    if (!v.Project(p, &px, &depth) || !v.InImage(px)) continue;
-    values[seen++] = SignedDistanceAt(v, px) * depth / v.focal;
+    if (!ProjectLatticePoint(v, l, i, j, k, &px, &depth)) continue;
+    const double value = SignedDistanceAt(v, px) * depth / v.focal;
+    values[seen++] = value;
+    largest = std::max(largest, value);
   }
   if (seen < min_views) return -inside_value;
   if (seen <= tolerance) return inside_value;
-  if (tolerance == 0) return *std::max_element(values, values + seen);  // the strict hull
+  if (tolerance == 0) return largest;  // the strict hull
   std::nth_element(values, values + tolerance, values + seen, std::greater<double>());
   return values[tolerance];
 }
 
-// Whether a lattice point is occupied: at least min_views views see it and at most `tolerance`
-// of them put it on background (the sign of the field above, without its conversion to metres).
-bool OccupiedAt(const std::vector<View>& views, int tolerance, int min_views, const Vec3& p) {
+// Whether lattice point (i, j, k) is occupied: at least min_views views see it and at most
+// `tolerance` of them put it on background (the sign of the field above).
+bool OccupiedAt(const std::vector<View>& views, const Lattice& l, int tolerance, int min_views,
+                int i, int j, int k) {
   int carving = 0, seen = 0;
   for (const View& v : views) {
     Eigen::Vector2d px;
     double depth;
-    if (!v.Project(p, &px, &depth) || !v.InImage(px)) continue;
+    if (!ProjectLatticePoint(v, l, i, j, k, &px, &depth)) continue;
     ++seen;
     if (SignedDistanceAt(v, px) >= 0 && ++carving > tolerance) return false;
   }
@@ -245,22 +287,31 @@ enum class Verdict {
 // Classifies a sphere (centre, radius in metres) against one view's silhouette cone and image.
 Verdict ClassifySphere(const View& v, const Vec3& centre, double radius) {
   const Camera& cam = *v.camera;
-  Eigen::Vector2d px;
-  double z;
+  const Vec3 pc = cam.CamFromWorld(centre);
+  const double z = pc.z();
   // Wholly behind the camera's plane: no point of it projects.
-  if (cam.CamFromWorld(centre).z() + radius <= Camera::kMinDepth) return Verdict::kUnseen;
+  if (z + radius <= Camera::kMinDepth) return Verdict::kUnseen;
   // Too close to (or behind) the camera's plane for the footprint bound below.
-  if (!v.Project(centre, &px, &z) || z - radius <= 0.25 * z) return Verdict::kUnknown;
+  if (z <= Camera::kMinDepth || z - radius <= 0.25 * z) return Verdict::kUnknown;
+  Eigen::Vector2d px;
+  const double inv_z = 1.0 / z;
+  if (v.pinhole) {
+    const double x = pc.x() * inv_z, y = pc.y() * inv_z;
+    const Mat3& K = cam.K;
+    px = Eigen::Vector2d(K(0, 0) * x + K(0, 1) * y + K(0, 2), K(1, 1) * y + K(1, 2));
+  } else if (!cam.Project(centre, &px)) {
+    return Verdict::kUnknown;
+  }
   // The footprint's radius: a bound on the projection Jacobian's largest singular value at the
   // centre times the radius, grown by (z / (z - r))^2 for the change of 1/z (and of the off-axis
-  // slope) across the sphere and 5% for the change of the distortion; plus 2.5 pixels because the
-  // transforms are read at the centre's nearest pixel (0.71 px away at most) while a point's signed
-  // distance interpolates its four nearest pixel centres (1.42 px from it at most).
+  // slope) across the sphere and 5% for the change of the distortion, plus a thousandth of a
+  // pixel for the rounding of the projections.
   double sigma;
   if (v.pinhole) {
-    // J = K2 [1/z 0 -x/z^2; 0 1/z -y/z^2] R: |K2| <= max_focal, |[I -q]| = sqrt(1 + |q|^2).
-    const Vec3 pc = cam.CamFromWorld(centre);
-    sigma = v.max_focal / z * std::sqrt(1.0 + (pc.x() * pc.x() + pc.y() * pc.y()) / (z * z));
+    // J = K2 [1/z 0 -x/z^2; 0 1/z -y/z^2] R: |K2| <= max_focal, |[I -q]| = sqrt(1 + |q|^2),
+    // bounded by 1 + |q|^2 / 2 (1% more at the corner of a 60 degree view, and no square root).
+    sigma =
+        v.max_focal * inv_z * (1.0 + 0.5 * (pc.x() * pc.x() + pc.y() * pc.y()) * (inv_z * inv_z));
   } else {
     const Eigen::Matrix<double, 2, 3> J = cam.ProjectionJacobian(centre);
     const Eigen::Matrix2d JJt = J * J.transpose();
@@ -268,27 +319,29 @@ Verdict ClassifySphere(const View& v, const Vec3& centre, double radius) {
     sigma = std::sqrt(0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det)));
   }
   const double grow = z / (z - radius);
-  const double r_px = sigma * radius * grow * grow * 1.05 + 2.5;
-  int x, y;
-  if (!NearestPixel(cam, px, &x, &y)) {
-    // Centre outside the image: unseen entirely when the footprint stays out of it.
-    const double dx = std::max({-0.5 - px.x(), px.x() - (cam.width - 0.5), 0.0});
-    const double dy = std::max({-0.5 - px.y(), px.y() - (cam.height - 0.5), 0.0});
-    return std::hypot(dx, dy) > r_px ? Verdict::kUnseen : Verdict::kUnknown;
-  }
-  if (v.DistFgOrBorder(x, y) > r_px) return Verdict::kOutside;
-  if (v.DistBg(x, y) > r_px) {
-    return v.BorderDistance(x, y) > r_px ? Verdict::kInside : Verdict::kKept;
+  const double r_px = sigma * radius * grow * grow * 1.05 + 1e-3;
+  // Every point of the sphere projects into the square [xa, xb] x [ya, yb].
+  const double xa = px.x() - r_px, xb = px.x() + r_px, ya = px.y() - r_px, yb = px.y() + r_px;
+  const double w = v.width, h = v.height;
+  if (xb < -0.5 || yb < -0.5 || xa >= w - 0.5 || ya >= h - 0.5) return Verdict::kUnseen;
+  const bool all_seen = xa >= -0.5 && ya >= -0.5 && xb < w - 0.5 && yb < h - 0.5;
+  // The pixels whose signed distances SignedDistanceAt interpolates for a pixel position in the
+  // square: the lower corner's column runs from that of xa to that of xb (it is monotonic in
+  // the position), the upper one is one more, both clamped to the image as there.
+  auto lower = [](double a, int n) {
+    return std::max(0, std::min(static_cast<int>(std::min(std::max(a, 0.0), n - 1.0)), n - 2));
+  };
+  const int x0 = lower(xa, v.width), x1 = std::min(lower(xb, v.width) + 1, v.width - 1);
+  const int y0 = lower(ya, v.height), y1 = std::min(lower(yb, v.height) + 1, v.height - 1);
+  // A bilinear blend of background pixels (signed distance >= 0.5) is carved, one of
+  // foreground pixels (<= -0.5) is not.
+  const int64_t fg = v.roi.empty() ? 0 : v.ForegroundIn(x0, y0, x1, y1);
+  if (fg == 0) return all_seen ? Verdict::kOutside : Verdict::kUnknown;
+  if (fg == static_cast<int64_t>(x1 - x0 + 1) * (y1 - y0 + 1)) {
+    return all_seen ? Verdict::kInside : Verdict::kKept;
   }
   return Verdict::kUnknown;
 }
-
-struct Lattice {
-  Vec3 min = Vec3::Zero();
-  double spacing = 1;
-  std::array<int, 3> dims = {0, 0, 0};
-  Vec3 Point(int i, int j, int k) const { return min + spacing * Vec3(i + 0.5, j + 0.5, k + 0.5); }
-};
 
 Result<Lattice> MakeLattice(const std::vector<Camera>& cameras, const VisualHullOptions& o) {
   Lattice l;
@@ -324,13 +377,14 @@ struct BlockOutput {
     std::array<int, 3> lo;  // first lattice point
     int size;               // lattice points per side
   };
-  struct Sample {
+  struct Sample {  // a lattice point decided on its own: occupied when value < 0
     std::array<int, 3> ijk;
-    double value;
+    double value;  // the field there
   };
   std::vector<Cube> inside;     // blocks whose every lattice point is occupied
   std::vector<Sample> samples;  // lattice points evaluated one by one
   std::vector<int64_t> tested;  // per level
+  int first_view = 0;           // the view to test first (the one that carved the last block)
 };
 
 class Carver {
@@ -344,8 +398,8 @@ class Carver {
   void Carve(const std::array<int, 3>& lo, int size, int level, BlockOutput* out) const {
     if (size == 1) {
       ++out->tested[level];
-      out->samples.push_back({lo, FieldAt(views_, tolerance_, min_views_, inside_value(),
-                                          l_.Point(lo[0], lo[1], lo[2]))});
+      out->samples.push_back(
+          {lo, FieldAt(views_, l_, tolerance_, min_views_, inside_value(), lo[0], lo[1], lo[2])});
       return;
     }
     ++out->tested[level];
@@ -357,8 +411,11 @@ class Carver {
     // every point; unseen: views that certainly see none.
     const int n = static_cast<int>(views_.size());
     int outside = 0, may_carve = 0, seen = 0, unseen = 0;
-    for (const View& v : views_) {
-      switch (ClassifySphere(v, centre, radius)) {
+    // Neighbouring blocks are mostly carved by the same view: start with the one that carved
+    // the last block. The outcome does not depend on the order, only the work does.
+    for (int m = 0; m < n; ++m) {
+      const int vi = (out->first_view + m) % n;
+      switch (ClassifySphere(views_[vi], centre, radius)) {
         case Verdict::kOutside:
           ++outside;
           ++may_carve;
@@ -377,7 +434,10 @@ class Carver {
           break;
       }
       // Carved away, or no point can be seen by enough views.
-      if (outside > tolerance_ || n - unseen < min_views_) return;
+      if (outside > tolerance_ || n - unseen < min_views_) {
+        out->first_view = vi;
+        return;
+      }
     }
     if (may_carve <= tolerance_ && seen >= min_views_) {
       out->inside.push_back({lo, size});
@@ -506,6 +566,26 @@ std::vector<int> OutlierViews(const std::vector<View>& views, const Lattice& lat
   return outliers;
 }
 
+// The lattice points around the hull: the box of the occupied points grown by one point all
+// round, so that the surface closes, with a state per point (the field values, where known, are
+// kept beside it in the same layout).
+// Point (i, j, k) of the grid is lattice point lo + (i, j, k).
+struct HullGrid {
+  static constexpr uint8_t kInside = 1;  // occupied (and in a kept component, once filtered)
+  static constexpr uint8_t kKnown = 2;   // value holds the field there
+  std::array<int, 3> lo = {0, 0, 0};
+  std::array<int, 3> dims = {0, 0, 0};
+  Vec3 origin = Vec3::Zero();             // position of point (0, 0, 0) (metres)
+  double spacing = 1;                     // metres
+  std::vector<uint8_t>* state = nullptr;  // dims' product entries, x fastest
+
+  size_t Index(int i, int j, int k) const {
+    return static_cast<size_t>(i) + static_cast<size_t>(dims[0]) *
+                                        (static_cast<size_t>(j) + static_cast<size_t>(dims[1]) * k);
+  }
+  Vec3 Position(int i, int j, int k) const { return origin + spacing * Vec3(i, j, k); }
+};
+
 // A run of consecutive inside samples along x: samples (i0..i1, j, k) of the grid.
 struct Run {
   int i0, i1;
@@ -520,7 +600,7 @@ struct Run {
 // of rows (j + 1, k), (j, k + 1) and (j + 1, k + 1). `runs` gets the runs in scan order and
 // `run_component` each run's component, numbered from 0 in order of the components' first run;
 // returns the components' sample counts.
-std::vector<int64_t> LabelComponents(const ScalarGrid& grid, std::vector<Run>* runs,
+std::vector<int64_t> LabelComponents(const HullGrid& grid, std::vector<Run>* runs,
                                      std::vector<int>* run_component) {
   const int nx = grid.dims[0], ny = grid.dims[1], nz = grid.dims[2];
   const int rows = ny * nz;
@@ -528,13 +608,19 @@ std::vector<int64_t> LabelComponents(const ScalarGrid& grid, std::vector<Run>* r
   std::vector<int> row_start(rows + 1, 0);
   for (int r = 0; r < rows; ++r) {
     row_start[r] = static_cast<int>(runs->size());
-    const double* v = grid.values.data() + static_cast<size_t>(r) * nx;
+    const uint8_t* v = grid.state->data() + static_cast<size_t>(r) * nx;
     int i = 0;
     while (i < nx) {
-      while (i < nx && !(v[i] < 0)) ++i;
+      // Most of the box is empty: skip it eight points at a time.
+      constexpr uint64_t kInsideBits = 0x0101010101010101ull * HullGrid::kInside;
+      for (uint64_t word; i + 8 <= nx; i += 8) {
+        std::memcpy(&word, v + i, 8);
+        if (word & kInsideBits) break;
+      }
+      while (i < nx && !(v[i] & HullGrid::kInside)) ++i;
       if (i == nx) break;
       const int i0 = i;
-      while (i < nx && v[i] < 0) ++i;
+      while (i < nx && (v[i] & HullGrid::kInside)) ++i;
       runs->push_back({i0, i - 1, r});
     }
   }
@@ -606,7 +692,8 @@ Status CheckMinViews(const std::vector<Camera>& cameras, const VisualHullOptions
 // and on its foreground), records them in result->components and sets the samples of the
 // components dropped (see HullSurfaceOptions) to outside.
 void FilterComponents(const std::vector<View>& views, const Lattice& lattice,
-                      const HullSurfaceOptions& so, ScalarGrid* grid, HullResult* result) {
+                      const HullSurfaceOptions& so, HullGrid* grid, HullResult* result,
+                      std::vector<uint8_t>* row_inside) {
   constexpr int64_t kAgreementSamples = 2000;
   std::vector<Run> runs;
   std::vector<int> run_component;
@@ -678,11 +765,14 @@ void FilterComponents(const std::vector<View>& views, const Lattice& lattice,
     hc.kept = keep[c] != 0;
     result->components.push_back(hc);
   }
-  const double outside = lattice.spacing;
+  row_inside->assign(static_cast<size_t>(ny) * grid->dims[2], 0);
   for (size_t r = 0; r < runs.size(); ++r) {
-    if (keep[run_component[r]]) continue;
-    double* row = grid->values.data() + static_cast<size_t>(runs[r].row) * nx;
-    std::fill(row + runs[r].i0, row + runs[r].i1 + 1, outside);
+    if (keep[run_component[r]]) {
+      (*row_inside)[runs[r].row] = 1;
+      continue;
+    }
+    uint8_t* row = grid->state->data() + static_cast<size_t>(runs[r].row) * nx;
+    for (int i = runs[r].i0; i <= runs[r].i1; ++i) row[i] &= ~HullGrid::kInside;
   }
 }
 
@@ -846,6 +936,7 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
 
   auto t = Clock::now();
   MOCAP_ASSIGN_OR_RETURN(std::vector<View> views, MakeViews(cameras, masks));
+  SetLattice(lattice, &views);
   int tolerance = options.tolerance;
   int min_views = options.min_views;
   result.timings.distance_transforms = Seconds(t);
@@ -885,24 +976,34 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
     return result;
   }
 
-  // The field on the lattice points around the hull, with one point of margin so that the
-  // surface closes; points decided at a coarse level hold +-spacing, refined on demand below.
+  // The occupancy of the lattice points around the hull, with one point of margin so that the
+  // surface closes, and the field values that the carving computed.
   t = Clock::now();
+  // The box of a person at 5 mm holds ~10^7 points; the storage is kept per thread from one call
+  // to the next (a capture is carved frame after frame on the same worker), which saves the page
+  // faults of a fresh allocation. Only the states are reset; a value counts only where its state
+  // says it is known.
   const double kOut = lattice.spacing, kIn = -lattice.spacing;
-  // The grid of a person at 5 mm holds ~10^7 samples; its storage is kept per thread from one
-  // call to the next (a capture is carved frame after frame on the same worker), which saves
-  // the page faults of a fresh allocation, most of this phase's time otherwise.
-  thread_local ScalarGrid grid;
-  std::array<int, 3> gdims;
-  for (int a = 0; a < 3; ++a) gdims[a] = occ_hi[a] - occ_lo[a] + 3;
-  grid.origin = lattice.Point(occ_lo[0] - 1, occ_lo[1] - 1, occ_lo[2] - 1);
-  grid.spacing = lattice.spacing;
-  grid.dims = gdims;
-  const size_t num_samples = static_cast<size_t>(gdims[0]) * gdims[1] * gdims[2];
-  if (grid.values.capacity() > 4 * num_samples + (size_t{1} << 20)) {
-    std::vector<double>().swap(grid.values);  // do not hold on to far more than needed
+  thread_local std::vector<uint8_t> thread_state;
+  thread_local std::vector<double> thread_value;
+  // The calling thread's storage, also inside the parallel loops below.
+  std::vector<uint8_t>& grid_state = thread_state;
+  std::vector<double>& grid_value = thread_value;
+  HullGrid grid;
+  for (int a = 0; a < 3; ++a) {
+    grid.lo[a] = occ_lo[a] - 1;
+    grid.dims[a] = occ_hi[a] - occ_lo[a] + 3;
   }
-  grid.values.assign(num_samples, kOut);
+  grid.origin = lattice.Point(grid.lo[0], grid.lo[1], grid.lo[2]);
+  grid.spacing = lattice.spacing;
+  const size_t num_points = static_cast<size_t>(grid.dims[0]) * grid.dims[1] * grid.dims[2];
+  if (grid_value.capacity() > 4 * num_points + (size_t{1} << 20)) {
+    std::vector<double>().swap(grid_value);  // do not hold on to far more than needed
+    std::vector<uint8_t>().swap(grid_state);
+  }
+  grid_state.assign(num_points, 0);
+  if (grid_value.size() < num_points) grid_value.resize(num_points);
+  grid.state = &grid_state;
   for (const BlockOutput& o : outputs) {
     for (const BlockOutput::Cube& c : o.inside) {
       const int k1 = std::min(c.lo[2] + c.size, lattice.dims[2]);
@@ -910,34 +1011,97 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
       const int i1 = std::min(c.lo[0] + c.size, lattice.dims[0]);
       for (int k = c.lo[2]; k < k1; ++k) {
         for (int j = c.lo[1]; j < j1; ++j) {
-          double* row = &grid.at(c.lo[0] - occ_lo[0] + 1, j - occ_lo[1] + 1, k - occ_lo[2] + 1);
-          std::fill(row, row + (i1 - c.lo[0]), kIn);
+          uint8_t* row =
+              &grid_state[grid.Index(c.lo[0] - grid.lo[0], j - grid.lo[1], k - grid.lo[2])];
+          std::fill(row, row + (i1 - c.lo[0]), HullGrid::kInside);
         }
       }
     }
-    for (const BlockOutput::Sample& s : o.samples) {
-      const int i = s.ijk[0] - occ_lo[0] + 1, j = s.ijk[1] - occ_lo[1] + 1,
-                k = s.ijk[2] - occ_lo[2] + 1;
-      if (i >= 0 && j >= 0 && k >= 0 && i < gdims[0] && j < gdims[1] && k < gdims[2]) {
-        grid.at(i, j, k) = s.value;
+    for (const BlockOutput::Sample& p : o.samples) {
+      const int i = p.ijk[0] - grid.lo[0], j = p.ijk[1] - grid.lo[1], k = p.ijk[2] - grid.lo[2];
+      if (i < 0 || j < 0 || k < 0 || i >= grid.dims[0] || j >= grid.dims[1] || k >= grid.dims[2]) {
+        continue;  // outside, beyond the margin
       }
+      const size_t q = grid.Index(i, j, k);
+      grid_state[q] = (p.value < 0 ? HullGrid::kInside : 0) | HullGrid::kKnown;
+      grid_value[q] = p.value;
     }
   }
   outputs.clear();
   result.timings.grid = Seconds(t);
 
   t = Clock::now();
-  FilterComponents(views, lattice, options.surface, &grid, &result);
+  std::vector<uint8_t> row_inside;  // per row (j + dims[1] * k) of the grid: any point inside
+  FilterComponents(views, lattice, options.surface, &grid, &result, &row_inside);
   result.timings.components = Seconds(t);
 
+  // The surface: the cubes of the grid whose corners are not all alike, in scan order; the field
+  // at their corners where the carving did not compute it (points decided with a whole block),
+  // in parallel; then marching tetrahedra in those cubes only.
   t = Clock::now();
-  const EdgeCrossingFn crossing = [&](const Vec3& a, const Vec3& b, double fa, double fb) {
-    if (fa == kIn || fa == kOut) fa = FieldAt(views, tolerance, min_views, kIn, a);
-    if (fb == kIn || fb == kOut) fb = FieldAt(views, tolerance, min_views, kIn, b);
-    if ((fa < 0) == (fb < 0) || fa == fb) return 0.5;  // cannot happen with a consistent field
-    return fa / (fa - fb);
+  const int gx = grid.dims[0], gy = grid.dims[1], gz = grid.dims[2];
+  std::vector<std::vector<std::array<int, 3>>> layer_cubes(gz - 1);
+#pragma omp parallel for schedule(dynamic)
+  for (int k = 0; k < gz - 1; ++k) {
+    std::vector<uint8_t> any(gx), all(gx);
+    for (int j = 0; j + 1 < gy; ++j) {
+      if (!(row_inside[j + gy * k] | row_inside[j + 1 + gy * k] | row_inside[j + gy * (k + 1)] |
+            row_inside[j + 1 + gy * (k + 1)])) {
+        continue;
+      }
+      const uint8_t* r[4] = {&grid_state[grid.Index(0, j, k)], &grid_state[grid.Index(0, j + 1, k)],
+                             &grid_state[grid.Index(0, j, k + 1)],
+                             &grid_state[grid.Index(0, j + 1, k + 1)]};
+      for (int i = 0; i < gx; ++i) {
+        any[i] = (r[0][i] | r[1][i] | r[2][i] | r[3][i]) & HullGrid::kInside;
+        all[i] = r[0][i] & r[1][i] & r[2][i] & r[3][i] & HullGrid::kInside;
+      }
+      for (int i = 0; i + 1 < gx; ++i) {
+        if ((any[i] | any[i + 1]) && !(all[i] & all[i + 1])) layer_cubes[k].push_back({i, j, k});
+      }
+    }
+  }
+  std::vector<std::array<int, 3>> cubes;
+  for (const auto& layer : layer_cubes) cubes.insert(cubes.end(), layer.begin(), layer.end());
+  layer_cubes.clear();
+  std::vector<size_t> missing;
+  constexpr uint8_t kQueued = 4;
+  for (const std::array<int, 3>& q : cubes) {
+    for (int c = 0; c < 8; ++c) {
+      const size_t at = grid.Index(q[0] + (c & 1), q[1] + ((c >> 1) & 1), q[2] + (c >> 2));
+      if (grid_state[at] & (HullGrid::kKnown | kQueued)) continue;
+      grid_state[at] |= kQueued;
+      missing.push_back(at);
+    }
+  }
+  const int64_t num_missing = static_cast<int64_t>(missing.size());
+
+#pragma omp parallel for schedule(static)
+  for (int64_t m = 0; m < num_missing; ++m) {
+    const size_t at = missing[m];
+    const int i = static_cast<int>(at % gx), j = static_cast<int>((at / gx) % gy),
+              k = static_cast<int>(at / (static_cast<size_t>(gx) * gy));
+    grid_value[at] = FieldAt(views, lattice, tolerance, min_views, kIn, grid.lo[0] + i,
+                             grid.lo[1] + j, grid.lo[2] + k);
+    grid_state[at] = static_cast<uint8_t>((grid_state[at] & ~kQueued) | HullGrid::kKnown);
+  }
+  SampleLattice sample_lattice;
+  sample_lattice.origin = grid.origin;
+  sample_lattice.spacing = grid.spacing;
+  sample_lattice.dims = grid.dims;
+  // The state decides the side (a point of a dropped component is outside whatever its field),
+  // the field the vertices' places; both agree elsewhere, the carving being exact.
+  const SampleFieldFn field = [&](int i, int j, int k) {
+    const size_t at = grid.Index(i, j, k);
+    const double v = grid_value[at];
+    if (grid_state[at] & HullGrid::kInside) return std::min(v, -1e-12 * lattice.spacing);
+    return v < 0 ? kOut : v;
   };
-  TriMesh mesh = ExtractIsoSurface(grid, 0.0, crossing);
+  // The field reads shared state only, so the slabs may march on every thread the carving had
+  // (one, when called inside a parallel region).
+  MOCAP_ASSIGN_OR_RETURN(TriMesh mesh,
+                         ExtractIsoSurfaceInCubes(sample_lattice, cubes, field, 0.0, {},
+                                                  omp_in_parallel() ? 1 : omp_get_max_threads()));
   result.timings.extract = Seconds(t);
 
   // Optional remeshing: the fast edge collapse first, then hole filling should the surface have
@@ -975,7 +1139,8 @@ Result<DenseCarveResult> DenseCarve(const std::vector<Camera>& cameras,
   MOCAP_RETURN_IF_ERROR(CheckMinViews(cameras, options));
   MOCAP_ASSIGN_OR_RETURN(const Lattice l, MakeLattice(cameras, options));
   // The same per-view preparation as the hierarchy (only the foreground flags are read here).
-  MOCAP_ASSIGN_OR_RETURN(const std::vector<View> views, MakeViews(cameras, masks));
+  MOCAP_ASSIGN_OR_RETURN(std::vector<View> views, MakeViews(cameras, masks));
+  SetLattice(l, &views);
   DenseCarveResult r;
   r.dims = l.dims;
   const int64_t plane = static_cast<int64_t>(l.dims[0]) * l.dims[1];
@@ -986,7 +1151,7 @@ Result<DenseCarveResult> DenseCarve(const std::vector<Camera>& cameras,
     for (int j = 0; j < l.dims[1]; ++j) {
       uint8_t* row = &r.occupied[k * plane + static_cast<int64_t>(j) * l.dims[0]];
       for (int i = 0; i < l.dims[0]; ++i) {
-        row[i] = OccupiedAt(views, options.tolerance, options.min_views, l.Point(i, j, k)) ? 1 : 0;
+        row[i] = OccupiedAt(views, l, options.tolerance, options.min_views, i, j, k) ? 1 : 0;
         count += row[i];
       }
     }

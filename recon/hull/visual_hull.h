@@ -11,15 +11,15 @@
 // volume that few cameras watch from turning into ghosts on rigs whose views overlap only in part.
 //
 // Carving is coarse to fine: blocks of 2^L x 2^L x 2^L lattice points are tested against every
-// view with a conservative footprint (the projected centre and a bound on the projected radius of
-// the block's circumscribed sphere) read from per-view distance transforms of the mask (distance
-// to the nearest foreground and to the nearest background pixel). A block is certainly outside a
-// view when the distance to foreground exceeds the radius, certainly inside when the distance to
-// background does, certainly unseen when the footprint misses the image; a block is empty when
-// more than `tolerance` views certainly carve it or too few views can see it, full when no more
-// than `tolerance` views may carve it and at least `min_views` certainly see it, and split into 8
-// otherwise. Only blocks that the surface passes through reach the finest level, so the work grows
-// with the hull's surface.
+// view with a conservative footprint (a square around the projected centre, of a bound on the
+// projected radius of the block's circumscribed sphere) and a summed-area table of the mask: the
+// pixels that the points' signed distances interpolate (below) are counted in O(1). A block is
+// certainly outside a view when the footprint lies in the image and none of those pixels is
+// foreground, certainly inside when all are, certainly unseen when the footprint misses the
+// image; a block is empty when more than `tolerance` views certainly carve it or too few views
+// can see it, full when no more than `tolerance` views may carve it and at least `min_views`
+// certainly see it, and split into 8 otherwise. Only blocks that the surface passes through reach
+// the finest level, so the work grows with the hull's surface.
 //
 // Components: the occupied lattice points are grouped into connected components (the 14
 // neighbours that share an edge of the Kuhn tetrahedra below, so that a component is exactly one
@@ -29,14 +29,15 @@
 // at its centre), and of those the ones with at least min_component_volume_fraction of the
 // largest one's volume.
 //
-// Surface: marching tetrahedra (model/iso_surface.h) on the lattice, vertices placed where the
-// silhouette field crosses zero. The field at a point is the (tolerance + 1)-th largest, over
-// the views that see it, of the mask's signed distance (pixels, positive on background) times
-// depth / focal length (metres), or +voxel_size where fewer than min_views views see it; the
-// signed distance is interpolated bilinearly between pixel centres, and the field is negative
-// exactly where the point is occupied. The extracted surface is closed and 2-manifold by
-// construction; it can optionally be remeshed isotropically (CGAL), which costs about a second a
-// frame at 5 mm and so is off by default.
+// Surface: marching tetrahedra (model/iso_surface.h) in the lattice's cubes that the surface
+// passes through only (ExtractIsoSurfaceInCubes), vertices placed where the silhouette field
+// crosses zero; the field is evaluated at those cubes' corners and nowhere else in the box. The
+// field at a point is the (tolerance + 1)-th largest, over the views that see it, of the mask's
+// signed distance (pixels, positive on background) times depth / focal length (metres), or
+// +voxel_size where fewer than min_views views see it; the signed distance is interpolated
+// bilinearly between pixel centres, and the field is negative exactly where the point is occupied.
+// The extracted surface is closed and 2-manifold by construction; it can optionally be remeshed
+// isotropically (CGAL), which costs about a second a frame at 5 mm and so is off by default.
 #pragma once
 
 #include <array>
@@ -95,14 +96,15 @@ struct VisualHullOptions {
 
 // Wall-clock times of the phases of ComputeVisualHull (seconds).
 struct HullTimings {
-  double distance_transforms = 0;  // per-view distance transforms of the masks
+  double distance_transforms = 0;  // per-view distance transforms and summed-area tables
   double carve = 0;                // hierarchical carving
-  double grid = 0;                 // the scalar field on the lattice around the hull
-  double extract = 0;              // marching tetrahedra
-  double components = 0;           // connected components of the lattice and their agreement
-  double cleanup = 0;              // hole filling after remeshing
-  double remesh = 0;               // edge collapse and isotropic remeshing (both together)
-  double total = 0;                // everything, from the masks to the final mesh
+  double grid = 0;                 // the occupancy of the lattice points around the hull
+  // The cubes that the surface passes through, the field at their corners, marching tetrahedra.
+  double extract = 0;
+  double components = 0;  // connected components of the lattice and their agreement
+  double cleanup = 0;     // hole filling after remeshing
+  double remesh = 0;      // edge collapse and isotropic remeshing (both together)
+  double total = 0;       // everything, from the masks to the final mesh
 };
 
 // One connected component of the occupied lattice points.

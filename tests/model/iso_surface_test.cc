@@ -2,8 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
+#include <random>
+#include <set>
+#include <vector>
 
 #include "model/mesh_cgal.h"
 
@@ -165,6 +169,176 @@ TEST(ExtractIsoSurface, CrossingCallbackPlacesVertices) {
   EXPECT_GT(worst_linear, 1e-3);
   EXPECT_TRUE(IsClosed(exact_mesh));
   EXPECT_TRUE(IsTwoManifold(exact_mesh));
+}
+
+SampleLattice LatticeOf(const ScalarGrid& g) {
+  SampleLattice l;
+  l.origin = g.origin;
+  l.spacing = g.spacing;
+  l.dims = g.dims;
+  return l;
+}
+
+// The cubes of a grid whose corners are not all on one side of iso (boundary samples outside),
+// in scan order.
+std::vector<std::array<int, 3>> MixedCubes(const ScalarGrid& g, double iso) {
+  auto inside = [&](int i, int j, int k) {
+    if (i == 0 || j == 0 || k == 0 || i + 1 == g.dims[0] || j + 1 == g.dims[1] ||
+        k + 1 == g.dims[2]) {
+      return false;
+    }
+    return g.at(i, j, k) < iso;
+  };
+  std::vector<std::array<int, 3>> cubes;
+  for (int k = 0; k + 1 < g.dims[2]; ++k) {
+    for (int j = 0; j + 1 < g.dims[1]; ++j) {
+      for (int i = 0; i + 1 < g.dims[0]; ++i) {
+        int count = 0;
+        for (int c = 0; c < 8; ++c) count += inside(i + (c & 1), j + ((c >> 1) & 1), k + (c >> 2));
+        if (count != 0 && count != 8) cubes.push_back({i, j, k});
+      }
+    }
+  }
+  return cubes;
+}
+
+// The sparse extraction against the dense one on the same field: only the mixed cubes, given
+// shuffled and partly twice, must give the dense mesh exactly (the same vertex coordinates and
+// faces in the same order, so the same topology), evaluating the field once per distinct corner.
+void ExpectSparseEqualsDense(const ScalarGrid& g, double iso) {
+  const TriMesh dense = ExtractIsoSurface(g, iso);
+  std::vector<std::array<int, 3>> cubes = MixedCubes(g, iso);
+  ASSERT_FALSE(cubes.empty());
+  std::set<std::array<int, 3>> corners;
+  for (const auto& q : cubes) {
+    for (int c = 0; c < 8; ++c)
+      corners.insert({q[0] + (c & 1), q[1] + ((c >> 1) & 1), q[2] + (c >> 2)});
+  }
+  std::mt19937 rng(7);
+  std::shuffle(cubes.begin(), cubes.end(), rng);
+  const size_t n = cubes.size();
+  for (size_t c = 0; c < n; c += 5) cubes.push_back(cubes[c]);  // duplicates count once
+  int calls = 0;
+  std::set<std::array<int, 3>> asked;
+  const SampleFieldFn field = [&](int i, int j, int k) {
+    ++calls;
+    asked.insert({i, j, k});
+    return g.at(i, j, k);
+  };
+  auto sparse = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, field, iso);
+  ASSERT_TRUE(sparse.ok()) << sparse.status().ToString();
+  EXPECT_EQ(sparse->num_vertices(), dense.num_vertices());
+  EXPECT_EQ(sparse->num_faces(), dense.num_faces());
+  EXPECT_TRUE(sparse->F == dense.F);
+  EXPECT_TRUE(sparse->V == dense.V);
+  EXPECT_EQ(calls, static_cast<int>(corners.size()));  // each corner once, nothing else
+  EXPECT_TRUE(asked == corners);
+  EXPECT_TRUE(IsClosed(*sparse));
+  EXPECT_TRUE(IsTwoManifold(*sparse));
+  // Slabs of layers marched on several threads and joined: the same mesh again, whatever the
+  // number of slabs (the field is read-only here, so safe to share).
+  const SampleFieldFn shared = [&](int i, int j, int k) { return g.at(i, j, k); };
+  for (int threads : {2, 3, 7}) {
+    auto parallel = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, shared, iso, {}, threads);
+    ASSERT_TRUE(parallel.ok()) << parallel.status().ToString();
+    EXPECT_TRUE(parallel->F == dense.F) << threads << " threads";
+    EXPECT_TRUE(parallel->V == dense.V) << threads << " threads";
+  }
+}
+
+TEST(ExtractIsoSurfaceInCubes, MixedCubesGiveExactlyTheDenseMesh) {
+  // A sphere, a torus (genus one), two separate blobs and the integer octahedron whose samples
+  // lie exactly on the iso value, each through the sparse and the dense extraction.
+  ExpectSparseEqualsDense(SampleCube([](const Vec3& p) { return SphereField(p, 0.5); }, 0.6, 0.02),
+                          0.0);
+  ExpectSparseEqualsDense(
+      SampleCube([](const Vec3& p) { return TorusField(p, 0.4, 0.15); }, 0.6, 0.015), 0.0);
+  ExpectSparseEqualsDense(SampleCube(
+                              [](const Vec3& p) {
+                                return std::min(SphereField(p - Vec3(0.25, 0, 0), 0.2),
+                                                SphereField(p + Vec3(0.25, 0, 0), 0.2));
+                              },
+                              0.5, 0.02),
+                          0.0);
+  ExpectSparseEqualsDense(SampleCube([](const Vec3& p) { return p.norm(); }, 0.6, 0.02), 0.3);
+  const int n = 15;
+  ScalarGrid octa = ScalarGrid::Filled(Vec3(0.1, -0.2, 0.3), 0.5, {n, n, n}, 0.0);
+  for (int k = 0; k < n; ++k) {
+    for (int j = 0; j < n; ++j) {
+      for (int i = 0; i < n; ++i) {
+        octa.at(i, j, k) = std::abs(i - 7) + std::abs(j - 7) + std::abs(k - 7) - 5;
+      }
+    }
+  }
+  ExpectSparseEqualsDense(octa, 0.0);
+  // Inside reaching the lattice's boundary: closed off there as in the dense extraction.
+  ExpectSparseEqualsDense(ScalarGrid::Filled(Vec3::Zero(), 0.1, {6, 5, 4}, -1.0), 0.0);
+}
+
+TEST(ExtractIsoSurfaceInCubes, CrossingCallbackAndMissingCubes) {
+  const double r = 0.473;
+  const ScalarGrid g = SampleCube([&](const Vec3& p) { return p.squaredNorm() - r * r; }, 0.7, 0.1);
+  const SampleFieldFn field = [&](int i, int j, int k) { return g.at(i, j, k); };
+  // A callback that moves every vertex to the middle of its edge, in both extractions alike.
+  int dense_calls = 0, sparse_calls = 0;
+  const EdgeCrossingFn mid_dense = [&](const Vec3&, const Vec3&, double, double) {
+    ++dense_calls;
+    return 0.5;
+  };
+  const EdgeCrossingFn mid_sparse = [&](const Vec3&, const Vec3&, double, double) {
+    ++sparse_calls;
+    return 0.5;
+  };
+  std::vector<std::array<int, 3>> cubes = MixedCubes(g, 0.0);
+  const TriMesh dense = ExtractIsoSurface(g, 0.0, mid_dense);
+  auto sparse = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, field, 0.0, mid_sparse);
+  ASSERT_TRUE(sparse.ok());
+  EXPECT_TRUE(sparse->V == dense.V);
+  EXPECT_TRUE(sparse->F == dense.F);
+  EXPECT_EQ(sparse_calls, dense_calls);
+  EXPECT_EQ(sparse_calls, sparse->num_vertices());
+  // Every cube of the lattice listed: uniform cubes add nothing.
+  std::vector<std::array<int, 3>> all;
+  for (int k = 0; k + 1 < g.dims[2]; ++k) {
+    for (int j = 0; j + 1 < g.dims[1]; ++j) {
+      for (int i = 0; i + 1 < g.dims[0]; ++i) all.push_back({i, j, k});
+    }
+  }
+  auto everything = ExtractIsoSurfaceInCubes(LatticeOf(g), all, field);
+  ASSERT_TRUE(everything.ok());
+  EXPECT_TRUE(everything->F == ExtractIsoSurface(g).F);
+  // A mixed cube left out leaves a hole: the surface is no longer closed.
+  cubes.erase(cubes.begin() + static_cast<long>(cubes.size() / 2));
+  auto holed = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, field);
+  ASSERT_TRUE(holed.ok());
+  EXPECT_LT(holed->num_faces(), dense.num_faces());
+  EXPECT_FALSE(IsClosed(*holed));
+  // Nothing listed: an empty mesh, and the field is never asked.
+  int calls = 0;
+  auto none = ExtractIsoSurfaceInCubes(LatticeOf(g), {}, [&](int, int, int) {
+    ++calls;
+    return -1.0;
+  });
+  ASSERT_TRUE(none.ok());
+  EXPECT_EQ(none->num_faces(), 0);
+  EXPECT_EQ(calls, 0);
+}
+
+TEST(ExtractIsoSurfaceInCubes, RejectsCubesOutsideTheLatticeAndBadLattices) {
+  SampleLattice l;
+  l.dims = {4, 4, 4};
+  const SampleFieldFn field = [](int, int, int) { return -1.0; };
+  EXPECT_TRUE(ExtractIsoSurfaceInCubes(l, {{2, 2, 2}}, field).ok());
+  for (const std::array<int, 3>& bad : {std::array<int, 3>{3, 0, 0}, {0, -1, 0}, {0, 0, 3}}) {
+    auto r = ExtractIsoSurfaceInCubes(l, {{0, 0, 0}, bad}, field);
+    ASSERT_FALSE(r.ok());
+    EXPECT_NE(r.status().message().find("cube 1"), std::string::npos) << r.status().ToString();
+  }
+  l.spacing = 0;
+  EXPECT_FALSE(ExtractIsoSurfaceInCubes(l, {{0, 0, 0}}, field).ok());
+  l.spacing = 1;
+  EXPECT_FALSE(ExtractIsoSurfaceInCubes(l, {{0, 0, 0}}, SampleFieldFn()).ok());
+  EXPECT_FALSE(ExtractIsoSurfaceInCubes(l, {{0, 0, 0}}, field, 0.0, {}, 0).ok());
 }
 
 }  // namespace
