@@ -6,12 +6,10 @@
 #include <cstdio>
 #include <filesystem>
 #include <string>
-#include <system_error>
 
-#include "recon/camera/calibration_import.h"
-#include "recon/camera/calibration_io.h"
 #include "recon/capture/capture.h"
 #include "recon/hull/hull_stage.h"
+#include "tests/support/demo_capture.h"
 #include "tests/support/test_data.h"
 
 namespace mocap {
@@ -19,28 +17,13 @@ namespace {
 
 namespace fs = std::filesystem;
 
-constexpr char kDemo[] = "pose2sim-demo/Demo_SinglePerson";
-
-// A capture folder in the build tree for the demo: its calibration converted, its videos linked.
-Result<fs::path> MakeDemoCapture(const fs::path& calib, const fs::path& videos) {
-  QualisysReadOptions qo;
-  qo.video_dir = videos;
-  MOCAP_ASSIGN_OR_RETURN(const std::vector<Camera> cameras, ReadQualisysCalibration(calib, qo));
-  const fs::path dir = testing::ScratchDir("real_hull_capture");
-  MOCAP_RETURN_IF_ERROR(WriteEasyMocapCalibration(cameras, dir / "intri.yml", dir / "extri.yml"));
-  std::error_code ec;
-  fs::create_directories(dir / "videos", ec);
-  for (const Camera& c : cameras) {
-    fs::create_symlink(videos / (c.name + ".mp4"), dir / "videos" / (c.name + ".mp4"), ec);
-    if (ec) return Internal("cannot link the video of camera " + c.name + ": " + ec.message());
-  }
-  return dir;
-}
+using testing::kPose2SimDemo;
+using testing::MakeDemoCapture;
 
 TEST(RealHull, OnePersonOfHumanSizeInTheDemo) {
-  MOCAP_REQUIRE_SHARED_FILE(calib, std::string(kDemo) + "/calibration/Calib.qca.txt");
-  MOCAP_REQUIRE_SHARED_FILE(video, std::string(kDemo) + "/videos/cam01.mp4");
-  auto dir = MakeDemoCapture(calib, video.parent_path());
+  MOCAP_REQUIRE_SHARED_FILE(calib, std::string(kPose2SimDemo) + "/calibration/Calib.qca.txt");
+  MOCAP_REQUIRE_SHARED_FILE(video, std::string(kPose2SimDemo) + "/videos/cam01.mp4");
+  auto dir = MakeDemoCapture(calib, video.parent_path(), "real_hull_capture");
   ASSERT_TRUE(dir.ok()) << dir.status().ToString();
   // Every 10th of the 100 frames: the background is learned from these 10, which the walk
   // spreads over the room, and 10 hulls at 1 cm keep the test within ~30 s.

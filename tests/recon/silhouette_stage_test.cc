@@ -10,15 +10,13 @@
 #include <cstdio>
 #include <filesystem>
 #include <string>
-#include <system_error>
 #include <vector>
 
 #include <opencv2/imgproc.hpp>
 
-#include "recon/camera/calibration_import.h"
-#include "recon/camera/calibration_io.h"
 #include "recon/capture/capture.h"
 #include "recon/synth/synth_capture.h"
+#include "tests/support/demo_capture.h"
 #include "tests/support/test_data.h"
 
 namespace mocap {
@@ -84,30 +82,15 @@ TEST(SilhouetteStageTest, RealisticJpegCaptureMeetsTheIouRequirement) {
   EXPECT_GT(refined.mean, raw.mean + 0.01);
 }
 
-constexpr char kDemo[] = "pose2sim-demo/Demo_SinglePerson";
-
-// A capture folder for the Pose2Sim demo: its calibration converted, its videos linked.
-Result<fs::path> MakeDemoCapture(const fs::path& calib, const fs::path& videos) {
-  QualisysReadOptions qo;
-  qo.video_dir = videos;
-  MOCAP_ASSIGN_OR_RETURN(const std::vector<Camera> cameras, ReadQualisysCalibration(calib, qo));
-  const fs::path dir = ScratchDir("silhouette_stage_demo");
-  MOCAP_RETURN_IF_ERROR(WriteEasyMocapCalibration(cameras, dir / "intri.yml", dir / "extri.yml"));
-  std::error_code ec;
-  fs::create_directories(dir / "videos", ec);
-  for (const Camera& c : cameras) {
-    fs::create_symlink(videos / (c.name + ".mp4"), dir / "videos" / (c.name + ".mp4"), ec);
-    if (ec) return Internal("cannot link the video of camera " + c.name + ": " + ec.message());
-  }
-  return dir;
-}
+using testing::kPose2SimDemo;
+using testing::MakeDemoCapture;
 
 // The real four-camera video without plates (one person walking on the spot on a black
 // platform, a bystander standing still): the learned masks hold one person-sized component.
 TEST(SilhouetteStageTest, RealVideoMasksHoldOnePerson) {
-  MOCAP_REQUIRE_SHARED_FILE(calib, std::string(kDemo) + "/calibration/Calib.qca.txt");
-  MOCAP_REQUIRE_SHARED_FILE(video, std::string(kDemo) + "/videos/cam01.mp4");
-  auto dir = MakeDemoCapture(calib, video.parent_path());
+  MOCAP_REQUIRE_SHARED_FILE(calib, std::string(kPose2SimDemo) + "/calibration/Calib.qca.txt");
+  MOCAP_REQUIRE_SHARED_FILE(video, std::string(kPose2SimDemo) + "/videos/cam01.mp4");
+  auto dir = MakeDemoCapture(calib, video.parent_path(), "silhouette_stage_demo");
   ASSERT_TRUE(dir.ok()) << dir.status().ToString();
   CaptureOptions co;
   co.frame_step = 5;  // 20 of the 100 frames, learned from and masked
