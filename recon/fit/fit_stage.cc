@@ -131,7 +131,8 @@ FitStageOptions::FitStageOptions() {
 Status FitStageOptions::Validate() const {
   if (fit_frames < 1) return InvalidArgument("fit: fit_frames must be >= 1");
   if (candidate_frames < fit_frames) {
-    return InvalidArgument("fit: candidate_frames must be >= fit_frames");
+    return InvalidArgument("fit: candidate_frames (" + std::to_string(candidate_frames) +
+                           ") must be >= fit_frames (" + std::to_string(fit_frames) + ")");
   }
   if (!(min_volume > 0 && max_volume > min_volume)) {
     return InvalidArgument("fit: need 0 < min_volume < max_volume (m^3)");

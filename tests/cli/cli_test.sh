@@ -40,4 +40,23 @@ check "convert-calib lists 3 cameras" test "$(grep -c '^camera ' "$scratch/conv.
 check "convert-calib of a missing file exits non-zero" test $? -ne 0
 check "convert-calib names the missing file" grep -q "nothing.toml" "$scratch/conv2.out"
 
+# fit: a small capture of 6 frames in 4 views, two fit frames; the outputs are written.
+"$mocap" synth --out "$scratch/fitcap" --frames 6 --cameras 4 --resolution 320 --focal 134 \
+  --no-truth-meshes > "$scratch/fitcap.out" 2>&1
+check "synth for fit exits 0" test $? -eq 0
+"$mocap" fit "$scratch/fitcap" --out "$scratch/fit" --fit-frames 2 --candidate-frames 6 \
+  > "$scratch/fit.out" 2>&1
+check "fit exits 0" test $? -eq 0
+check "fit writes body.glb" test -s "$scratch/fit/body.glb"
+check "fit writes body.obj" test -s "$scratch/fit/body.obj"
+check "fit writes fit.json with the frames used" grep -q '"frames_used"' "$scratch/fit/fit.json"
+check "fit writes overlays" test "$(ls "$scratch/fit/overlays" | wc -l)" -eq 8
+"$mocap" fit "$scratch/fitcap" --out "$scratch/fit2" --fit-frames 4 --candidate-frames 2 \
+  > "$scratch/fit2.out" 2>&1
+check "fit with too few candidates exits non-zero" test $? -ne 0
+check "fit names the option" grep -q "candidate_frames" "$scratch/fit2.out"
+"$mocap" fit "$scratch/nowhere" --out "$scratch/fit3" > "$scratch/fit3.out" 2>&1
+check "fit of a missing capture exits non-zero" test $? -ne 0
+check "fit names the missing folder" grep -q "nowhere" "$scratch/fit3.out"
+
 exit $fail

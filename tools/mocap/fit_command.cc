@@ -29,10 +29,10 @@ void AddFitCommand(CLI::App& app, Context& context) {
   cmd->add_option("--fit-frames", opts->fit_frames, "frames of varied poses to fit the shape over")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
-  cmd->add_option("--candidate-frames", opts->candidate_frames,
-                  "frames examined to choose the fit frames from")
-      ->check(CLI::PositiveNumber)
-      ->capture_default_str();
+  auto* candidates = cmd->add_option("--candidate-frames", opts->candidate_frames,
+                                     "frames examined to choose the fit frames from")
+                         ->check(CLI::PositiveNumber)
+                         ->capture_default_str();
   cmd->add_option("--masks-from", *masks_from,
                   "masks: the capture's masks/; images: silhouettes from the images; auto: masks/ "
                   "when present")
@@ -54,7 +54,8 @@ void AddFitCommand(CLI::App& app, Context& context) {
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   cmd->add_flag("--no-overlays", *no_overlays, "do not write overlays/");
-  cmd->callback([flags, opts, out, masks_from, no_overlays, no_shape, no_field, &context] {
+  cmd->callback([flags, opts, out, masks_from, no_overlays, no_shape, no_field, candidates,
+                 &context] {
     auto co = ToCaptureOptions(*flags);
     if (!co.ok()) {
       std::cerr << "mocap fit: " << co.status().message() << "\n";
@@ -62,13 +63,20 @@ void AddFitCommand(CLI::App& app, Context& context) {
       return;
     }
     FitStageOptions o = *opts;
-    o.candidate_frames = std::max(o.candidate_frames, o.fit_frames);
+    // The default number of candidates grows with --fit-frames; one given explicitly must be
+    // enough (FitStageOptions::Validate says so otherwise).
+    if (candidates->count() == 0) o.candidate_frames = std::max(o.candidate_frames, o.fit_frames);
     o.write_overlays = !*no_overlays;
     o.personalise = !*no_shape;
     o.shape.displacement_field = !*no_field;
     o.masks_from = *masks_from == "masks"    ? MaskSource::kMasks
                    : *masks_from == "images" ? MaskSource::kImages
                                              : MaskSource::kAuto;
+    if (const Status valid = o.Validate(); !valid.ok()) {
+      std::cerr << "mocap fit: " << valid.message() << "\n";
+      context.exit_code = 2;
+      return;
+    }
     auto capture = Capture::Open(flags->capture_dir, *co);
     if (!capture.ok()) {
       std::cerr << "mocap fit: " << capture.status().ToString() << "\n";
