@@ -580,7 +580,8 @@ Status WriteGlb(const BodyModel& body, const fs::path& path, const GltfWriteOpti
     for (int k = 0; k < kMaxInfluences; ++k) {
       const int j = body.weights.joints(v, k);
       w[k] = j < 0 ? 0.0f : static_cast<float>(body.weights.weights(v, k));
-      joints.push_back(static_cast<uint16_t>(j < 0 ? 0 : j));
+      // An unused influence points at joint 0, as the specification asks of zero weights.
+      joints.push_back(static_cast<uint16_t>(j < 0 || w[k] == 0.0f ? 0 : j));
       if (w[k] > w[largest]) largest = k;
     }
     float others = 0.0f;

@@ -51,6 +51,14 @@ check "fit writes body.glb" test -s "$scratch/fit/body.glb"
 check "fit writes body.obj" test -s "$scratch/fit/body.obj"
 check "fit writes fit.json with the frames used" grep -q '"frames_used"' "$scratch/fit/fit.json"
 check "fit writes overlays" test "$(ls "$scratch/fit/overlays" | wc -l)" -eq 8
+# The Khronos validator on body.glb, where node and tools/gltf-validator are installed.
+validator="$(dirname "$0")/../../tools/gltf-validator"
+if command -v node > /dev/null && test -d "$validator/node_modules/gltf-validator"; then
+  node "$validator/validate.mjs" "$scratch/fit/body.glb" > "$scratch/fit_glb.json" 2>&1
+  check "fit's body.glb passes the glTF validator" grep -q '"numErrors": 0' "$scratch/fit_glb.json"
+else
+  echo "skipped: the glTF validator on body.glb (node or tools/gltf-validator not installed)"
+fi
 "$mocap" fit "$scratch/fitcap" --out "$scratch/fit2" --fit-frames 4 --candidate-frames 2 \
   > "$scratch/fit2.out" 2>&1
 check "fit with too few candidates exits non-zero" test $? -ne 0
