@@ -84,14 +84,20 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
     fr.frame = capture.frame_index(k);
     const auto m0 = Clock::now();
     std::vector<cv::Mat> masks(nc);
+    // The views in parallel: a capture reads, and a silhouette source computes, different
+    // cameras independently.
+    std::vector<Status> errors(nc);
+#pragma omp parallel for schedule(dynamic)
     for (int c = 0; c < nc; ++c) {
-      if (use_masks) {
-        MOCAP_ASSIGN_OR_RETURN(masks[c], capture.Mask(c, k));
-        cv::threshold(masks[c], masks[c], 0, 255, cv::THRESH_BINARY);
-      } else {
-        MOCAP_ASSIGN_OR_RETURN(masks[c], silhouettes->Mask(c, k));
+      Result<cv::Mat> mask = use_masks ? capture.Mask(c, k) : silhouettes->Mask(c, k);
+      if (!mask.ok()) {
+        errors[c] = mask.status();
+        continue;
       }
+      masks[c] = std::move(mask).value();
+      if (use_masks) cv::threshold(masks[c], masks[c], 0, 255, cv::THRESH_BINARY);
     }
+    for (const Status& e : errors) MOCAP_RETURN_IF_ERROR(e);
     fr.seconds_masks = std::chrono::duration<double>(Clock::now() - m0).count();
     const auto h0 = Clock::now();
     auto result = ComputeVisualHull(capture.cameras(), masks, hull);

@@ -102,13 +102,22 @@ void BM_SilhouettesAndHull(benchmark::State& state) {
   for (auto _ : state) {
     const size_t frame = f++ % s.images.size();
     const auto t0 = std::chrono::steady_clock::now();
-    for (size_t c = 0; c < s.cameras.size(); ++c) {
+    // The views in parallel, as the hull stage computes them.
+    std::vector<Status> errors(s.cameras.size());
+#pragma omp parallel for schedule(dynamic)
+    for (int c = 0; c < static_cast<int>(s.cameras.size()); ++c) {
       auto m = SilhouetteFromPlate(s.images[frame][c], s.plates[c], so);
       if (!m.ok()) {
-        state.SkipWithError(m.status().ToString().c_str());
-        return;
+        errors[c] = m.status();
+        continue;
       }
       masks[c] = std::move(*m);
+    }
+    for (const Status& e : errors) {
+      if (!e.ok()) {
+        state.SkipWithError(e.ToString().c_str());
+        return;
+      }
     }
     sil += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     auto hull = ComputeVisualHull(s.cameras, masks, o);
