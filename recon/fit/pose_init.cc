@@ -316,6 +316,17 @@ std::vector<Vec3> HullExtremities(const TriMesh& hull, double radius) {
   return out;
 }
 
+PoseFitData MakePoseFitData(const TriMesh* hull, const RayCaster* hull_caster,
+                            const SilhouetteTarget& target) {
+  PoseFitData fit;
+  fit.hull = hull;
+  fit.hull_caster = hull_caster;
+  for (int v = 0; v < target.num_views(); ++v) {
+    fit.silhouettes.push_back({target.camera(v), target.BoundaryPixels(v)});
+  }
+  return fit;
+}
+
 Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData& data,
                                       const PoseInitOptions& options) {
   const auto t0 = Clock::now();
@@ -451,12 +462,7 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
   for (auto& r : refiners) {
     MOCAP_ASSIGN_OR_RETURN(r, PoseRefiner::Create(model));
   }
-  PoseFitData fit;
-  fit.hull = data.hull;
-  fit.hull_caster = data.hull_caster;
-  for (int v = 0; v < data.target->num_views(); ++v) {
-    fit.silhouettes.push_back({data.target->camera(v), data.target->BoundaryPixels(v)});
-  }
+  const PoseFitData fit = MakePoseFitData(data.hull, data.hull_caster, *data.target);
 
   // Brief refinement of the best few, in parallel.
   const int brief_count = std::min<int>(options.refine_candidates, candidates.size());

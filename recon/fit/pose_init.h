@@ -78,6 +78,11 @@ struct PoseInitData {
   const SilhouetteTarget* target = nullptr;  // the frame's masks (required)
 };
 
+// The refinement's data for one frame: its hull and caster, and the rays through the boundary
+// pixels of each of the target's views (pointers borrowed, as in PoseFitData).
+PoseFitData MakePoseFitData(const TriMesh* hull, const RayCaster* hull_caster,
+                            const SilhouetteTarget& target);
+
 // Finds the pose of `model` (a canonical-skeleton body: joints named as in
 // canonical_skeleton.h) in one frame. Errors name the missing input or the option at fault.
 Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData& data,

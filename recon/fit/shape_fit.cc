@@ -16,6 +16,7 @@
 #include "model/mesh_laplacian.h"
 #include "model/shape_deform.h"
 #include "model/skinning.h"
+#include "recon/fit/pose_init.h"
 
 namespace mocap {
 namespace {
@@ -345,6 +346,11 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
   }
 
   std::vector<PoseRefineResult> refinements(frames.size());
+  // Each frame's refinement data, made once for every round.
+  std::vector<PoseFitData> fit_data;
+  for (const ShapeFitFrame& f : frames) {
+    fit_data.push_back(MakePoseFitData(f.hull, f.hull_caster, *f.target));
+  }
   // Refines every frame's pose on `body`.
   ShapeFitResult result;
   auto refine_poses = [&](const BodyModel& body) -> Status {
@@ -358,14 +364,7 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
     std::vector<Status> errors(frames.size());
 #pragma omp parallel for num_threads(threads) schedule(dynamic)
     for (int f = 0; f < static_cast<int>(frames.size()); ++f) {
-      PoseFitData data;
-      data.hull = frames[f].hull;
-      data.hull_caster = frames[f].hull_caster;
-      for (int v = 0; v < frames[f].target->num_views(); ++v) {
-        data.silhouettes.push_back(
-            {frames[f].target->camera(v), frames[f].target->BoundaryPixels(v)});
-      }
-      auto r = refiners[omp_get_thread_num()]->Refine(problem.poses[f], data, ro);
+      auto r = refiners[omp_get_thread_num()]->Refine(problem.poses[f], fit_data[f], ro);
       if (!r.ok()) {
         errors[f] = r.status().WithContext("frame " + std::to_string(frames[f].frame));
         continue;
