@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <limits>
 #include <map>
+#include <tuple>
 #include <string>
 #include <utility>
 
@@ -551,6 +552,7 @@ Status PoseRefineOptions::Validate() const {
   const std::pair<const char*, double> weights[] = {{"model_to_hull_weight", model_to_hull_weight},
                                                     {"hull_to_model_weight", hull_to_model_weight},
                                                     {"silhouette_weight", silhouette_weight},
+                                                    {"anchor_weight", anchor_weight},
                                                     {"prior_weight", prior_weight},
                                                     {"temporal_weight", temporal_weight}};
   for (const auto& [name, w] : weights) {
@@ -583,7 +585,7 @@ namespace {
 
 // Correspondences of the three data terms at one pose.
 struct Correspondences {
-  std::vector<Pair> model_to_hull, hull_to_model, silhouette;
+  std::vector<Pair> model_to_hull, hull_to_model, silhouette, anchors;
 };
 
 // The frame's data prepared once per call: hull normals, silhouette rays.
@@ -592,6 +594,7 @@ struct PreparedData {
   const RayCaster* hull_caster = nullptr;
   Points3 hull_face_normals;    // #F by 3
   Points3 hull_vertex_normals;  // #V by 3
+  std::vector<PointAnchor> anchors;
   struct View {
     const Camera* camera = nullptr;
     Vec3 centre = Vec3::Zero();
@@ -737,12 +740,27 @@ Status PoseRefiner::Impl::CheckInputs(const Eigen::VectorXd& q, const PoseFitDat
       }
     }
   }
+  for (size_t i = 0; i < data.anchors.size(); ++i) {
+    const PointAnchor& a = data.anchors[i];
+    const std::string where = "data: anchors[" + std::to_string(i) + "]";
+    if (a.vertex < 0 || a.vertex >= model.rest_mesh.num_vertices()) {
+      return InvalidArgument(where + ": vertex " + std::to_string(a.vertex) +
+                             " is not a vertex of the model (it has " +
+                             std::to_string(model.rest_mesh.num_vertices()) + ")");
+    }
+    if (!a.normal.allFinite() || std::abs(a.normal.norm() - 1.0) > 1e-6 ||
+        !std::isfinite(a.offset)) {
+      return InvalidArgument(where + ": the normal must be a finite unit vector and the offset "
+                             "finite");
+    }
+  }
   const bool hull_term = data.hull != nullptr &&
                          (options.model_to_hull_weight > 0 || options.hull_to_model_weight > 0);
   const bool sil_term = !data.silhouettes.empty() && options.silhouette_weight > 0;
-  if (!hull_term && !sil_term) {
+  const bool anchor_term = !data.anchors.empty() && options.anchor_weight > 0;
+  if (!hull_term && !sil_term && !anchor_term) {
     return InvalidArgument(
-        "data: nothing to fit: no hull and no silhouettes (or their weights are 0)");
+        "data: nothing to fit: no hull, no silhouettes and no anchors (or their weights are 0)");
   }
   return Status::Ok();
 }
@@ -783,6 +801,7 @@ Result<PreparedData> PoseRefiner::Impl::Prepare(const PoseFitData& data) const {
   PreparedData p;
   p.hull = data.hull;
   p.hull_caster = data.hull_caster;
+  p.anchors = data.anchors;
   if (data.hull != nullptr) {
     const TriMesh& h = *data.hull;
     p.hull_face_normals.resize(h.num_faces(), 3);
@@ -1053,6 +1072,18 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       if (ok[r]) out->silhouette.push_back(found[r]);
     }
   }
+  // Anchors: fixed planes, their residuals at this pose.
+  if (options.anchor_weight > 0) {
+    for (const PointAnchor& a : data.anchors) {
+      Pair pair;
+      pair.v = {a.vertex, -1, -1};
+      pair.b = {1.0, 0.0, 0.0};
+      pair.n = a.normal;
+      pair.offset = a.offset;
+      pair.residual = a.normal.dot(posed.V.row(a.vertex).transpose()) - a.offset;
+      out->anchors.push_back(pair);
+    }
+  }
   return Status::Ok();
 }
 
@@ -1072,7 +1103,8 @@ double PoseRefiner::Impl::Cost(const Correspondences& c, const Eigen::VectorXd& 
   const double s = options.robust_scale;
   double cost = DataCost(c.model_to_hull, options.model_to_hull_weight, s) +
                 DataCost(c.hull_to_model, options.hull_to_model_weight, s) +
-                DataCost(c.silhouette, options.silhouette_weight, s);
+                DataCost(c.silhouette, options.silhouette_weight, s) +
+                DataCost(c.anchors, options.anchor_weight, 0.0);
   // The prior and temporal terms over the dofs the solver moves (fixed dofs are constants).
   const ParamLayout L = MakeLayout(options);
   if (options.prior_weight > 0) {
@@ -1111,6 +1143,8 @@ PoseFitResiduals PoseRefiner::Impl::Summarise(const Correspondences& c, const Ei
   r.model_to_hull_rms = Rms(c.model_to_hull);
   r.hull_to_model_rms = Rms(c.hull_to_model);
   r.silhouette_rms = Rms(c.silhouette);
+  r.anchor_rms = Rms(c.anchors);
+  r.anchors = static_cast<int>(c.anchors.size());
   r.model_to_hull_pairs = static_cast<int>(c.model_to_hull.size());
   r.hull_to_model_pairs = static_cast<int>(c.hull_to_model.size());
   r.silhouette_pairs = static_cast<int>(c.silhouette.size());
@@ -1130,7 +1164,8 @@ Result<Eigen::VectorXd> PoseRefiner::Impl::Solve(const Eigen::VectorXd& q,
   // The model vertices the residuals use, each given one slot of the cache.
   std::vector<int> slot_of_vertex(model.rest_mesh.num_vertices(), -1);
   std::vector<int> vertices;
-  const std::vector<Pair>* terms[] = {&corr.model_to_hull, &corr.hull_to_model, &corr.silhouette};
+  const std::vector<Pair>* terms[] = {&corr.model_to_hull, &corr.hull_to_model, &corr.silhouette,
+                                      &corr.anchors};
   for (const std::vector<Pair>* term : terms) {
     for (const Pair& p : *term) {
       for (int v : p.v) {
@@ -1163,11 +1198,13 @@ Result<Eigen::VectorXd> PoseRefiner::Impl::Solve(const Eigen::VectorXd& q,
   for (int j = 0; j < model.skeleton.num_joints(); ++j) {
     if (blocks.block_of_joint[j] >= 0) has_block[j / 64] |= uint64_t{1} << (j % 64);
   }
-  const std::pair<const std::vector<Pair>*, double> weighted[] = {
-      {&corr.model_to_hull, options.model_to_hull_weight},
-      {&corr.hull_to_model, options.hull_to_model_weight},
-      {&corr.silhouette, options.silhouette_weight}};
-  for (const auto& [pairs, weight] : weighted) {
+  // (pairs, weight, robust scale): anchors are constraints, in plain least squares.
+  const std::tuple<const std::vector<Pair>*, double, double> weighted[] = {
+      {&corr.model_to_hull, options.model_to_hull_weight, options.robust_scale},
+      {&corr.hull_to_model, options.hull_to_model_weight, options.robust_scale},
+      {&corr.silhouette, options.silhouette_weight, options.robust_scale},
+      {&corr.anchors, options.anchor_weight, 0.0}};
+  for (const auto& [pairs, weight, scale] : weighted) {
     if (pairs->empty() || weight <= 0) continue;
     struct Group {
       std::vector<const Pair*> pairs;
@@ -1201,7 +1238,7 @@ Result<Eigen::VectorXd> PoseRefiner::Impl::Solve(const Eigen::VectorXd& q,
       if (group_blocks.empty()) continue;  // moved by fixed dofs only: a constant
       costs.push_back(std::make_unique<TermResidual>(
           cache.get(), std::move(g.pairs), std::move(g.slots), std::move(group_blocks), blocks,
-          weight, static_cast<int>(pairs->size()), options.robust_scale, np));
+          weight, static_cast<int>(pairs->size()), scale, np));
       problem.AddResidualBlock(costs.back().get(), nullptr, ptrs);
     }
   }
@@ -1331,7 +1368,8 @@ Result<PoseRefineResult> PoseRefiner::Refine(const Eigen::VectorXd& q0, const Po
   Points3 joints = ForwardKinematics(sk, q).JointPositions();
   for (int pass = 0; pass < options.outer_iterations && layout.num_params() > 0; ++pass) {
     if (pass > 0) MOCAP_RETURN_IF_ERROR(find());
-    if (corr.model_to_hull.empty() && corr.hull_to_model.empty() && corr.silhouette.empty()) {
+    if (corr.model_to_hull.empty() && corr.hull_to_model.empty() && corr.silhouette.empty() &&
+        corr.anchors.empty()) {
       break;  // nothing near the model: no data to move it
     }
     const auto solve_start = std::chrono::steady_clock::now();

@@ -9,6 +9,7 @@
 //   E(q) = 1/2 sum_t w_t / N_t sum_i rho(r_ti(q)^2)    data terms t with N_t correspondences
 //        + 1/2 w_prior sum_{j not root} (q_j - mu_j)^2  prior (mu = 0 or a given mean)
 //        + 1/2 w_temporal |q (-) q_ref|^2               temporal term, with a reference
+//        + 1/2 w_anchor / N_a sum_a (n_a . p_a(q) - d_a)^2  anchors (PointAnchor), if any
 //
 // with rho Cauchy's loss at robust_scale (metres), so that data weights act on mean squared
 // residuals in m^2 and do not change with the sampling strides. The prior and temporal terms
@@ -67,6 +68,15 @@ struct SilhouetteRays {
 // no outline there.
 std::vector<Eigen::Vector2d> MaskBoundaryPixels(const cv::Mat& mask, int stride);
 
+// A model vertex held to a plane: the residual n . p_v(q) - offset (metres), in plain least
+// squares (no robust loss). Three anchors with orthogonal normals hold a vertex to a point; one
+// holds it to a plane (a foot on the floor: n^T p = d, Yamamoto's survey §4.2).
+struct PointAnchor {
+  int vertex = -1;                // model vertex index
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  // unit
+  double offset = 0;              // n . (a point of the plane), metres
+};
+
 // One frame's data. Pointers are borrowed and must outlive the call.
 struct PoseFitData {
   const TriMesh* hull = nullptr;            // the frame's visual hull (may be null)
@@ -74,6 +84,7 @@ struct PoseFitData {
   std::vector<SilhouetteRays> silhouettes;  // may be empty
   const Eigen::VectorXd* temporal_reference = nullptr;  // e.g. the predicted pose (tracking)
   const Eigen::VectorXd* prior_mean = nullptr;          // mean of the prior; null: the rest pose
+  std::vector<PointAnchor> anchors;  // environment constraints, e.g. feet on the floor
 };
 
 struct PoseRefineOptions {
@@ -82,6 +93,7 @@ struct PoseRefineOptions {
   double model_to_hull_weight = 1.0;  // weight of the model-to-hull term (per m^2), default 1
   double hull_to_model_weight = 1.0;  // weight of the hull-to-model term (per m^2), default 1
   double silhouette_weight = 1.0;     // weight of the silhouette term (per m^2), default 1
+  double anchor_weight = 1.0;         // weight of the anchor term (per m^2), default 1
   // Weight of the prior on the non-root dofs (per rad^2), default 1e-5: a 0.3 rad deviation
   // costs as much as a 1 mm mean residual over a whole data term.
   double prior_weight = 1e-5;
@@ -118,9 +130,11 @@ struct PoseFitResiduals {
   double model_to_hull_rms = 0;  // point-to-plane residuals (m); 0 without pairs
   double hull_to_model_rms = 0;  // point-to-plane residuals (m); 0 without pairs
   double silhouette_rms = 0;     // distances of contour vertices from the rays (m)
+  double anchor_rms = 0;         // anchored vertices' distances from their planes (m)
   int model_to_hull_pairs = 0;   // correspondences found for each term
   int hull_to_model_pairs = 0;
   int silhouette_pairs = 0;
+  int anchors = 0;
 };
 
 struct PoseRefineResult {

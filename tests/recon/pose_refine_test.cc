@@ -552,6 +552,60 @@ TEST(RefinePose, TemporalTermPullsTowardsTheReference) {
   EXPECT_NEAR(free_fit->q[3], s.truth[3], Deg(2));
 }
 
+// Anchors hold a model vertex where they say, against the data: a foot vertex held 5 cm from
+// where the truth has it ends within 5 mm of the anchored point (the data pull it back by the
+// rest; the anchor weight is 1000 against data costs of ~1e-4), while without anchors it stays
+// with the data. Anchors alone (no hull, no silhouettes) are data enough.
+TEST(RefinePose, AnchorsHoldVerticesToTheirPlanes) {
+  const Scene& s = GetScene();
+  ASSERT_TRUE(s.ok);
+  const Skeleton& sk = s.body.skeleton;
+  const int ankle = sk.Find("left_ankle");
+  int vertex = -1;
+  for (int v = 0; v < s.body.rest_mesh.num_vertices(); ++v) {
+    if (s.body.weights.joints(v, 0) == ankle && s.body.weights.weights(v, 0) > 0.9) vertex = v;
+  }
+  ASSERT_GE(vertex, 0);
+  const Vec3 at_truth = s.body.PosedVertices(s.truth).row(vertex).transpose();
+  const Vec3 target = at_truth + Vec3(0.05, 0, 0);
+  PoseFitData data = SceneData(s);
+  for (const Vec3& n : {Vec3(1, 0, 0), Vec3(0, 1, 0), Vec3(0, 0, 1)}) {
+    data.anchors.push_back({vertex, n, n.dot(target)});
+  }
+  PoseRefineOptions o;
+  o.outer_iterations = 3;
+  o.anchor_weight = 1000;
+  auto r = RefinePose(s.body, s.truth, data, o);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  const Vec3 held = s.body.PosedVertices(r->q).row(vertex).transpose();
+  EXPECT_LT((held - target).norm(), 0.005) << (held - target).transpose();
+  EXPECT_EQ(r->final_residuals.anchors, 3);
+  EXPECT_LT(r->final_residuals.anchor_rms, 0.005);
+  o.anchor_weight = 0;
+  auto free_fit = RefinePose(s.body, s.truth, data, o);
+  ASSERT_TRUE(free_fit.ok());
+  const Vec3 free_v = s.body.PosedVertices(free_fit->q).row(vertex).transpose();
+  EXPECT_LT((free_v - at_truth).norm(), 0.01);
+  // Anchors only, with a temporal term: the vertex moves to the anchor.
+  PoseFitData only;
+  only.anchors = data.anchors;
+  only.temporal_reference = &s.truth;
+  o.anchor_weight = 1000;
+  o.temporal_weight = 1.0;
+  auto ik = RefinePose(s.body, s.truth, only, o);
+  ASSERT_TRUE(ik.ok()) << ik.status().ToString();
+  EXPECT_LT((s.body.PosedVertices(ik->q).row(vertex).transpose() - target).norm(), 0.002);
+  // A bad anchor is named.
+  PoseFitData bad = data;
+  bad.anchors[1].vertex = s.body.rest_mesh.num_vertices();
+  ExpectError(RefinePose(s.body, s.truth, bad, o).status(), {"anchors[1]", "vertex"},
+              "anchor vertex out of range");
+  bad = data;
+  bad.anchors[0].normal = Vec3(2, 0, 0);
+  ExpectError(RefinePose(s.body, s.truth, bad, o).status(), {"anchors[0]", "unit"},
+              "anchor normal not unit");
+}
+
 // The cost at the truth is below the cost at a perturbed pose, and Evaluate agrees with what
 // Refine reports at its start.
 TEST(PoseRefiner, EvaluateScoresPoses) {
