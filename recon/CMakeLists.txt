@@ -24,6 +24,7 @@ mocap_add_library(mocap_recon
     # silhouette/: background differencing, learned background models, mask cleaning
     silhouette/silhouette.cc
     silhouette/silhouette_stage.cc
+    silhouette/frame_masks.cc
     # fit/: silhouette scoring, overlays, pose refinement, pose from nothing, the subject's shape
     fit/silhouette_score.cc
     fit/overlay.cc
@@ -31,6 +32,15 @@ mocap_add_library(mocap_recon
     fit/pose_init.cc
     fit/shape_fit.cc
     fit/fit_stage.cc
+    # track/: frame-to-frame tracking with floor contacts, key frames and recovery
+    track/track_stage.cc
+    # pipeline/: the stages in order, as the command line and the service run them
+    pipeline/pipeline.cc
+    # export/: the motion outputs of a result folder, written whole or not at all
+    export/atomic_file.cc
+    export/motion_export.cc
+    # eval/: a result compared with a synthetic capture's truth
+    eval/eval.cc
   PUBLIC_DEPS
     mocap_model
     mocap::opencv

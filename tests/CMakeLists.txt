@@ -44,3 +44,11 @@ mocap_add_test(recon_silhouette_score_test SOURCES recon/silhouette_score_test.c
 mocap_add_test(recon_pose_refine_test SOURCES recon/pose_refine_test.cc DEPS mocap_recon)
 mocap_add_test(recon_pose_init_test SOURCES recon/pose_init_test.cc DEPS mocap_recon)
 mocap_add_test(recon_fit_stage_test SOURCES recon/fit_stage_test.cc DEPS mocap_recon nlohmann_json::nlohmann_json)
+mocap_add_test(recon_track_stage_test SOURCES recon/track_stage_test.cc DEPS mocap_recon nlohmann_json::nlohmann_json)
+mocap_add_test(recon_motion_export_test SOURCES recon/motion_export_test.cc
+  DEPS mocap_recon TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json)
+mocap_add_test(recon_eval_test SOURCES recon/eval_test.cc DEPS mocap_recon nlohmann_json::nlohmann_json)
+# Blender's BVH import of motion.bvh (needs `blender` on PATH, tools/debian-packages-optional.txt;
+# skips with that message otherwise).
+mocap_add_test(tools_blender_bvh_test SOURCES tools/blender_bvh_test.cc
+  DEPS mocap_recon nlohmann_json::nlohmann_json LABELS blender)

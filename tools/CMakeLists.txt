@@ -8,6 +8,8 @@ mocap_add_executable(mocap
     mocap/silhouettes_command.cc
     mocap/hull_command.cc
     mocap/fit_command.cc
+    mocap/run_command.cc
+    mocap/eval_command.cc
     mocap/terminal_progress.cc
   DEPS
     mocap_recon
@@ -31,4 +33,8 @@ if(MOCAP_BUILD_BENCHMARKS)
     SOURCES benchmarks/fit_benchmark.cc
     DEPS mocap_recon benchmark::benchmark)
   target_include_directories(fit_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
+  mocap_add_executable(track_benchmark
+    SOURCES benchmarks/track_benchmark.cc
+    DEPS mocap_recon benchmark::benchmark)
+  target_include_directories(track_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
 endif()

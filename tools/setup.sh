@@ -2,6 +2,7 @@
 # Installs everything mocap needs on Debian 12, then configures and builds it (build/).
 #   tools/setup.sh                 install + Release build
 #   BUILD_TYPE=Debug tools/setup.sh
+#   tools/setup.sh --with-optional also tools/debian-packages-optional.txt (Blender, for tests)
 # Packages come from tools/debian-packages.txt; the glTF validator from the npm registry.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -9,7 +10,9 @@ ROOT=$(pwd)
 
 as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
 
-mapfile -t packages < <(grep -v '^\s*#' tools/debian-packages.txt | sed '/^\s*$/d')
+lists=(tools/debian-packages.txt)
+if [ "${1:-}" = "--with-optional" ]; then lists+=(tools/debian-packages-optional.txt); fi
+mapfile -t packages < <(cat "${lists[@]}" | grep -v '^\s*#' | sed '/^\s*$/d')
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

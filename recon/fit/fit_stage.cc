@@ -161,17 +161,9 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
   report.cameras = capture.camera_names();
 
   // Masks and hulls of the candidate frames.
-  const bool use_masks = options.masks_from == MaskSource::kMasks ||
-                         (options.masks_from == MaskSource::kAuto && capture.has_masks());
-  if (options.masks_from == MaskSource::kMasks && !capture.has_masks()) {
-    return FailedPrecondition("fit: --masks-from masks, but " + capture.dir().string() +
-                              " has no masks/ folder");
-  }
-  std::unique_ptr<SilhouetteSource> silhouettes;
-  if (!use_masks) {
-    MOCAP_ASSIGN_OR_RETURN(silhouettes,
-                           SilhouetteSource::Create(capture, options.silhouettes, progress));
-  }
+  MOCAP_ASSIGN_OR_RETURN(
+      const std::unique_ptr<FrameMasks> frame_masks,
+      FrameMasks::Create(capture, options.masks_from, options.silhouettes, progress));
   VisualHullOptions hull_options = options.hull;
   if (hull_options.min_views == 0) {
     MOCAP_ASSIGN_OR_RETURN(hull_options.min_views, ChooseMinViews(cameras));
@@ -192,22 +184,9 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
               : 0;
     c.frame = capture.frame_index(c.k);
     report.candidate_frames.push_back(c.frame);
-    for (int cam = 0; cam < capture.num_cameras(); ++cam) {
-      cv::Mat mask;
-      if (use_masks) {
-        // A capture's own masks may carry speckle and pinholes, which the hull ignores but the
-        // silhouette agreement would not: the same clean-up as computed silhouettes get.
-        MOCAP_ASSIGN_OR_RETURN(const cv::Mat raw, capture.Mask(cam, c.k));
-        mask = CleanMask(raw, options.silhouettes.plate);
-        if (mask.empty()) {
-          return Internal("fit: camera " + cameras[cam].name + ", frame " +
-                          std::to_string(c.frame) + ": the mask could not be cleaned");
-        }
-      } else {
-        MOCAP_ASSIGN_OR_RETURN(mask, silhouettes->Mask(cam, c.k));
-      }
-      c.masks.push_back(mask);
-    }
+    // A capture's own masks may carry speckle and pinholes, which the hull ignores but the
+    // silhouette agreement would not: they get the same clean-up as computed silhouettes.
+    MOCAP_ASSIGN_OR_RETURN(c.masks, frame_masks->Masks(c.k, true));
     auto hull = ComputeVisualHull(cameras, c.masks, hull_options);
     if (!hull.ok()) return hull.status().WithContext("fit: frame " + std::to_string(c.frame));
     c.hull = std::move(hull).value();

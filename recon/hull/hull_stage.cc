@@ -57,17 +57,9 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
                            SharedFieldOfView(capture.cameras(), hull.min_views));
   }
   MOCAP_RETURN_IF_ERROR(hull.Validate().WithContext("hull"));
-  bool use_masks = options.masks_from == MaskSource::kMasks ||
-                   (options.masks_from == MaskSource::kAuto && capture.has_masks());
-  if (use_masks && !capture.has_masks()) {
-    return FailedPrecondition(capture.dir().string() +
-                              ": --masks-from masks, but the capture has no masks/ folder");
-  }
-  std::unique_ptr<SilhouetteSource> silhouettes;
-  if (!use_masks) {
-    MOCAP_ASSIGN_OR_RETURN(silhouettes,
-                           SilhouetteSource::Create(capture, options.silhouettes, progress));
-  }
+  MOCAP_ASSIGN_OR_RETURN(
+      const std::unique_ptr<FrameMasks> frame_masks,
+      FrameMasks::Create(capture, options.masks_from, options.silhouettes, progress));
   std::error_code ec;
   fs::create_directories(out_dir / "hulls", ec);
   if (ec) return Internal((out_dir / "hulls").string() + ": cannot create folder: " + ec.message());
@@ -83,21 +75,7 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
     HullFrameReport fr;
     fr.frame = capture.frame_index(k);
     const auto m0 = Clock::now();
-    std::vector<cv::Mat> masks(nc);
-    // The views in parallel: a capture reads, and a silhouette source computes, different
-    // cameras independently.
-    std::vector<Status> errors(nc);
-#pragma omp parallel for schedule(dynamic)
-    for (int c = 0; c < nc; ++c) {
-      Result<cv::Mat> mask = use_masks ? capture.Mask(c, k) : silhouettes->Mask(c, k);
-      if (!mask.ok()) {
-        errors[c] = mask.status();
-        continue;
-      }
-      masks[c] = std::move(mask).value();
-      if (use_masks) cv::threshold(masks[c], masks[c], 0, 255, cv::THRESH_BINARY);
-    }
-    for (const Status& e : errors) MOCAP_RETURN_IF_ERROR(e);
+    MOCAP_ASSIGN_OR_RETURN(const std::vector<cv::Mat> masks, frame_masks->Masks(k, false));
     fr.seconds_masks = std::chrono::duration<double>(Clock::now() - m0).count();
     const auto h0 = Clock::now();
     auto result = ComputeVisualHull(capture.cameras(), masks, hull);
@@ -169,7 +147,7 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
       {"format", "mocap.hull_report/1"},
       {"capture", capture.dir().string()},
       {"cameras", report.cameras},
-      {"masks_from", use_masks ? "masks" : "images"},
+      {"masks_from", frame_masks->from_capture() ? "masks" : "images"},
       {"voxel_size_m", hull.voxel_size},
       {"tolerance", hull.tolerance},
       {"min_views", hull.min_views},

@@ -9,11 +9,10 @@
 #include "recon/capture/capture.h"
 #include "recon/hull/visual_hull.h"
 #include "recon/progress.h"
+#include "recon/silhouette/frame_masks.h"
 #include "recon/silhouette/silhouette_stage.h"
 
 namespace mocap {
-
-enum class MaskSource { kAuto, kMasks, kImages };
 
 struct HullStageOptions {
   // Carving and surface. min_views 0: the most views whose shared field of view holds a person

@@ -67,4 +67,39 @@ check "fit names the option" grep -q "candidate_frames" "$scratch/fit2.out"
 check "fit of a missing capture exits non-zero" test $? -ne 0
 check "fit names the missing folder" grep -q "nowhere" "$scratch/fit3.out"
 
+# run: the whole pipeline on the fit's small capture; the result folder is complete, its files
+# are read by the tools that read them, and eval compares it with the truth.
+"$mocap" run "$scratch/fitcap" --out "$scratch/run" --fit-frames 2 --hulls > "$scratch/run.out" 2>&1
+check "run exits 0" test $? -eq 0
+for f in body.glb motion.glb motion.bvh joints.json body.obj report.json fit.json; do
+  check "run writes $f" test -s "$scratch/run/$f"
+done
+check "run writes hulls/" test "$(ls "$scratch/run/hulls" | wc -l)" -eq 6
+check "run leaves no temporary files" test -z "$(find "$scratch/run" -name '*.tmp*')"
+check "joints.json has the format and 6 frames" \
+  test "$(python3 -c "import json,sys; j=json.load(open(sys.argv[1])); print(j['format'], len(j['frames']))" "$scratch/run/joints.json")" = "mocap.joints/1 6"
+check "motion.bvh has 6 frames" grep -q "^Frames: 6" "$scratch/run/motion.bvh"
+if command -v node > /dev/null && test -d "$validator/node_modules/gltf-validator"; then
+  for f in body.glb motion.glb; do
+    node "$validator/validate.mjs" "$scratch/run/$f" > "$scratch/run_$f.json" 2>&1
+    check "run's $f passes the glTF validator" grep -q '"numErrors": 0' "$scratch/run_$f.json"
+  done
+else
+  echo "skipped: the glTF validator on run's .glb files (node or tools/gltf-validator not installed)"
+fi
+"$mocap" eval --result "$scratch/run" --truth "$scratch/fitcap" > "$scratch/eval.out" 2>&1
+check "eval exits 0" test $? -eq 0
+check "eval prints MPJPE" grep -q "MPJPE" "$scratch/eval.out"
+check "eval writes eval.json" test -s "$scratch/run/eval.json"
+"$mocap" run "$scratch/fitcap" --out "$scratch/run" --fit-frames 2 --resume > "$scratch/run2.out" 2>&1
+check "run --resume exits 0" test $? -eq 0
+check "run --resume reuses the fit" test "$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['stages_resumed'])" "$scratch/run/report.json")" = "['fit']"
+"$mocap" run "$scratch/nowhere" --out "$scratch/run3" > "$scratch/run3.out" 2>&1
+check "run of a missing capture exits non-zero" test $? -ne 0
+check "run names the missing folder" grep -q "nowhere" "$scratch/run3.out"
+"$mocap" run "$scratch/fitcap" --out "$scratch/run4" --lost-iou 0.95 > "$scratch/run4.out" 2>&1
+check "run with lost-iou above the re-key threshold exits non-zero" test $? -ne 0
+check "run names the option" grep -q "lost_iou" "$scratch/run4.out"
+check "run with a bad option writes nothing" test ! -e "$scratch/run4"
+
 exit $fail

@@ -8,6 +8,10 @@ namespace CLI {
 class App;
 }
 
+namespace mocap {
+struct PipelineOptions;
+}
+
 namespace mocap::cli {
 
 struct Context {
@@ -15,11 +19,17 @@ struct Context {
   int exit_code = 0;
 };
 
+// Runs the pipeline with a progress line; prints what was done. Returns the exit code (0, 1 on
+// failure, 130 when cancelled). `who` prefixes messages ("mocap run").
+int RunPipelineOnTerminal(const PipelineOptions& options, Context& context, const char* who);
+
 void AddSynthCommand(CLI::App& app, Context& context);
 void AddDemoCommand(CLI::App& app, Context& context);
 void AddConvertCalibCommand(CLI::App& app, Context& context);
 void AddSilhouettesCommand(CLI::App& app, Context& context);
 void AddHullCommand(CLI::App& app, Context& context);
 void AddFitCommand(CLI::App& app, Context& context);
+void AddRunCommand(CLI::App& app, Context& context);
+void AddEvalCommand(CLI::App& app, Context& context);
 
 }  // namespace mocap::cli

@@ -27,6 +27,8 @@ int Run(int argc, char** argv) {
   mocap::cli::AddSilhouettesCommand(app, context);
   mocap::cli::AddHullCommand(app, context);
   mocap::cli::AddFitCommand(app, context);
+  mocap::cli::AddRunCommand(app, context);
+  mocap::cli::AddEvalCommand(app, context);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

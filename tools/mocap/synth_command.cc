@@ -1,6 +1,7 @@
 // `mocap synth` and `mocap demo`.
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -8,6 +9,8 @@
 #include <iostream>
 #include <map>
 
+#include "recon/eval/eval.h"
+#include "recon/pipeline/pipeline.h"
 #include "recon/synth/capture_check.h"
 #include "recon/synth/synth_capture.h"
 #include "tools/mocap/commands.h"
@@ -231,12 +234,20 @@ void AddDemoCommand(CLI::App& app, Context& context) {
   auto* cmd = app.add_subcommand(
       "demo",
       "render the bundled synthetic capture (template subject, procedural motion, realistic "
-      "imperfections) and check it against its truth");
+      "imperfections), reconstruct it as `mocap run` does, and print the accuracy against its "
+      "truth");
   auto out = std::make_shared<fs::path>("mocap-demo");
   auto frames = std::make_shared<int>(30);
-  cmd->add_option("--out", *out, "folder for the capture")->capture_default_str();
-  cmd->add_option("--frames", *frames, "frames to render")->capture_default_str();
-  cmd->callback([out, frames, &context] {
+  auto fit_frames = std::make_shared<int>(5);
+  cmd->add_option("--out", *out, "folder for the capture (capture/), result (result/)")
+      ->capture_default_str();
+  cmd->add_option("--frames", *frames, "frames to render")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--fit-frames", *fit_frames, "frames the body's shape is fitted over")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->callback([out, frames, fit_frames, &context] {
     SynthOptions o;
     o.out_dir = *out / "capture";
     o.num_frames = *frames;
@@ -258,7 +269,33 @@ void AddDemoCommand(CLI::App& app, Context& context) {
       context.exit_code = 1;
       return;
     }
-    if (!PrintCheck(*result)) context.exit_code = 1;
+    if (!PrintCheck(*result)) {
+      context.exit_code = 1;
+      return;
+    }
+    PipelineOptions run;
+    run.capture_dir = o.out_dir;
+    run.out_dir = *out / "result";
+    run.kind = PipelineKind::kMotion;
+    run.fit.fit_frames = std::min(*fit_frames, *frames);
+    run.fit.candidate_frames = std::max(run.fit.candidate_frames, run.fit.fit_frames);
+    std::printf("demo: reconstructing it: mocap run %s --out %s\n", run.capture_dir.c_str(),
+                run.out_dir.c_str());
+    context.exit_code = RunPipelineOnTerminal(run, context, "mocap run");
+    if (context.exit_code != 0) return;
+    auto eval = EvaluateResult(run.out_dir, o.out_dir);
+    if (!eval.ok()) {
+      std::cerr << "mocap demo: eval: " << eval.status().ToString() << "\n";
+      context.exit_code = 1;
+      return;
+    }
+    std::printf("demo: accuracy against the truth (mocap eval --result %s --truth %s)\n%s",
+                run.out_dir.c_str(), o.out_dir.c_str(), FormatEvalReport(*eval).c_str());
+    const Status written = WriteEvalJson(*eval, run.out_dir / "eval.json");
+    if (!written.ok()) {
+      std::cerr << "mocap demo: " << written.ToString() << "\n";
+      context.exit_code = 1;
+    }
   });
 }
 

@@ -1,0 +1,510 @@
+#include "recon/track/track_stage.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <memory>
+#include <string>
+#include <system_error>
+
+#include "model/kinematics.h"
+#include "model/mesh_io.h"
+#include "recon/fit/silhouette_score.h"
+#include "recon/raycast/ray_caster.h"
+#include "recon/silhouette/frame_masks.h"
+
+namespace mocap {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double Seconds(Clock::time_point since) {
+  return std::chrono::duration<double>(Clock::now() - since).count();
+}
+
+constexpr double kPi = 3.14159265358979323846;
+
+namespace fs = std::filesystem;
+
+std::string FrameName(int frame) {
+  std::string s = std::to_string(frame);
+  return std::string(s.size() < 6 ? 6 - s.size() : 0, '0') + s;
+}
+
+double Wrap(double a) { return std::remainder(a, 2 * kPi); }
+
+// One frame's data for the solver: masks, hull, its Embree scene, the silhouette target.
+struct FrameData {
+  std::vector<cv::Mat> masks;
+  HullResult hull;
+  std::unique_ptr<RayCaster> caster;
+  std::unique_ptr<SilhouetteTarget> target;
+  bool usable = false;  // a hull with faces
+  std::string why_not;
+};
+
+// A point of a foot that can rest on the floor: the model vertex and the joint it reports as.
+struct FootPoint {
+  int vertex = -1;
+  int joint = -1;
+  int side = 0;  // 0 left, 1 right
+};
+
+// The difference a - b of two poses, root angles wrapped to (-pi, pi].
+Eigen::VectorXd PoseDifference(const Skeleton& sk, const Eigen::VectorXd& a,
+                               const Eigen::VectorXd& b) {
+  Eigen::VectorXd d = a - b;
+  const Joint& root = sk.joint(0);
+  const int first_rot = sk.dof_offset(0) + (root.type == JointType::kFree ? 3 : 0);
+  for (int k = 0; k < RotationCount(root.type); ++k) d[first_rot + k] = Wrap(d[first_rot + k]);
+  return d;
+}
+
+// The points of each foot that rest on the floor when it is flat: on the sole of the foot
+// segment (vertices the ankle dominates, within 1 cm of its lowest), the rearmost (heel) and the
+// foremost (ball) along the foot and the one furthest from the line through those two (an
+// edge, within 2 cm of the lowest), which together fix the foot segment; and the lowest vertex of the toes. A
+// foot is held only when all its points are.
+std::vector<FootPoint> FindFootPoints(const BodyModel& body) {
+  std::vector<FootPoint> points;
+  const Skeleton& sk = body.skeleton;
+  const Points3& V = body.rest_mesh.V;
+  auto dominated = [&](int v, int j) {
+    double w = 0;
+    for (int k = 0; k < kMaxInfluences; ++k) {
+      if (body.weights.joints(v, k) == j) w += body.weights.weights(v, k);
+    }
+    return w >= 0.5;
+  };
+  for (int side = 0; side < 2; ++side) {
+    const std::string prefix = side == 0 ? "left_" : "right_";
+    const int ankle = sk.Find(prefix + "ankle"), toe = sk.Find(prefix + "toe");
+    if (ankle < 0 || toe < 0) continue;
+    Eigen::Vector3d forward = sk.RestPosition(toe) - sk.RestPosition(ankle);
+    forward.z() = 0;
+    if (!(forward.norm() > 1e-6)) continue;
+    forward.normalize();
+    double lowest = std::numeric_limits<double>::infinity();
+    for (int v = 0; v < V.rows(); ++v) {
+      if (dominated(v, ankle)) lowest = std::min(lowest, V(v, 2));
+    }
+    int heel = -1, ball = -1, tip = -1;
+    for (int v = 0; v < V.rows(); ++v) {
+      if (dominated(v, ankle) && V(v, 2) <= lowest + 0.01) {
+        const double along = forward.dot(V.row(v).transpose());
+        if (heel < 0 || along < forward.dot(V.row(heel).transpose())) heel = v;
+        if (ball < 0 || along > forward.dot(V.row(ball).transpose())) ball = v;
+      }
+      if (dominated(v, toe) && (tip < 0 || V(v, 2) < V(tip, 2))) tip = v;
+    }
+    if (heel < 0 || ball < 0 || tip < 0 || heel == ball) continue;
+    // The sole vertex furthest from the heel-ball line, so that three points fix the foot.
+    const Eigen::Vector3d h = V.row(heel).transpose(), b = V.row(ball).transpose();
+    const Eigen::Vector3d axis = (b - h).normalized();
+    int edge = -1;
+    double edge_distance = 0;
+    for (int v = 0; v < V.rows(); ++v) {
+      if (!dominated(v, ankle) || V(v, 2) > lowest + 0.02) continue;
+      const Eigen::Vector3d d = V.row(v).transpose() - h;
+      const double off = (d - axis.dot(d) * axis).norm();
+      if (off > edge_distance) {
+        edge_distance = off;
+        edge = v;
+      }
+    }
+    points.push_back({heel, ankle, side});
+    points.push_back({ball, ankle, side});
+    if (edge >= 0 && edge_distance > 0.01) points.push_back({edge, ankle, side});
+    points.push_back({tip, toe, side});
+  }
+  return points;
+}
+
+}  // namespace
+
+TrackStageOptions::TrackStageOptions() {
+  hull.voxel_size = 0.01;
+  hull.surface.target_edge_length = 0;
+  // Frame to frame the pose moves little: fewer, shorter passes than a fit from far away, and a
+  // temporal term towards the prediction that keeps still parts still.
+  refine.outer_iterations = 3;
+  refine.solver_iterations = 8;
+  refine.temporal_weight = 2e-4;
+  refine.threads = 0;
+  init.headings = 12;
+}
+
+Status TrackStageOptions::Validate() const {
+  auto bad = [](const std::string& field, const std::string& why) {
+    return InvalidArgument("track: " + field + " " + why);
+  };
+  if (key_frame_interval != 0 && key_frame_interval < 2) {
+    return bad("key_frame_interval", "must be 0 (none) or >= 2");
+  }
+  if (!(rekey_iou >= 0 && rekey_iou <= 1)) return bad("rekey_iou", "must be in [0, 1]");
+  if (!(lost_iou >= 0 && lost_iou <= rekey_iou)) return bad("lost_iou", "must be in [0, rekey_iou]");
+  if (!(key_frame_margin >= 0 && std::isfinite(key_frame_margin))) {
+    return bad("key_frame_margin", "must be finite and >= 0");
+  }
+  if (!(prediction_damping >= 0 && prediction_damping <= 1)) {
+    return bad("prediction_damping", "must be in [0, 1]");
+  }
+  if (!(contact_height > 0 && std::isfinite(contact_height))) {
+    return bad("contact_height", "must be > 0 (m)");
+  }
+  if (!(contact_speed > 0 && std::isfinite(contact_speed))) {
+    return bad("contact_speed", "must be > 0 (m/s)");
+  }
+  if (!(contact_release > 0 && std::isfinite(contact_release))) {
+    return bad("contact_release", "must be > 0 (m)");
+  }
+  if (!(contact_weight >= 0 && std::isfinite(contact_weight))) {
+    return bad("contact_weight", "must be finite and >= 0");
+  }
+  if (threads < 0) return bad("threads", "must be >= 0");
+  MOCAP_RETURN_IF_ERROR(silhouettes.Validate().WithContext("track"));
+  MOCAP_RETURN_IF_ERROR(refine.Validate().WithContext("track: refine"));
+  MOCAP_RETURN_IF_ERROR(init.Validate().WithContext("track: init"));
+  VisualHullOptions h = hull;
+  return h.Validate().WithContext("track: hull");
+}
+
+Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
+                                  const std::vector<std::pair<int, Eigen::VectorXd>>& initial,
+                                  const TrackStageOptions& options, const Progress& progress) {
+  const auto t0 = Clock::now();
+  MOCAP_RETURN_IF_ERROR(options.Validate());
+  MOCAP_RETURN_IF_ERROR(body.Validate().WithContext("track: body model"));
+  const Skeleton& sk = body.skeleton;
+  const int n = capture.num_frames();
+  if (n == 0) return InvalidArgument("track: the capture has no frames");
+  std::map<int, Eigen::VectorXd> known;  // capture frame number -> fitted pose
+  for (const auto& [frame, q] : initial) {
+    if (q.size() != sk.num_dofs() || !q.allFinite()) {
+      return InvalidArgument("track: the initial pose of frame " + std::to_string(frame) +
+                             " has " + std::to_string(q.size()) + " entries (the body has " +
+                             std::to_string(sk.num_dofs()) + " dofs) or is not finite");
+    }
+    known[frame] = q;
+  }
+  const std::vector<Camera>& cameras = capture.cameras();
+  VisualHullOptions hull_options = options.hull;
+  if (hull_options.min_views == 0) {
+    MOCAP_ASSIGN_OR_RETURN(hull_options.min_views, ChooseMinViews(cameras));
+  }
+  if (hull_options.working_volume.isEmpty()) {
+    MOCAP_ASSIGN_OR_RETURN(hull_options.working_volume,
+                           SharedFieldOfView(cameras, hull_options.min_views));
+  }
+  MOCAP_ASSIGN_OR_RETURN(
+      const std::unique_ptr<FrameMasks> frame_masks,
+      FrameMasks::Create(capture, options.masks_from, options.silhouettes, progress));
+  MOCAP_ASSIGN_OR_RETURN(std::unique_ptr<PoseRefiner> refiner, PoseRefiner::Create(body));
+  if (!options.write_hulls_to.empty()) {
+    std::error_code ec;
+    fs::create_directories(options.write_hulls_to, ec);
+    if (ec) {
+      return Internal(options.write_hulls_to.string() + ": cannot create folder: " + ec.message());
+    }
+  }
+
+  TrackStageReport report;
+  report.cameras = capture.camera_names();
+  report.floor = capture.floor_plane();
+  Eigen::Vector3d floor_n = report.floor.head<3>();
+  const double floor_len = floor_n.norm();
+  if (!(floor_len > 0)) return InvalidArgument("track: the capture's floor plane has no normal");
+  floor_n /= floor_len;
+  const double floor_d = report.floor[3] / floor_len;  // n . x + d = 0 on the floor
+  // Two horizontal directions, for holding a foot's place on the floor.
+  Eigen::Vector3d t1 = floor_n.unitOrthogonal();
+  Eigen::Vector3d t2 = floor_n.cross(t1);
+  const std::vector<FootPoint> feet = FindFootPoints(body);
+
+  PoseRefineOptions refine = options.refine;
+  refine.anchor_weight = options.contact_weight;
+  if (options.threads > 0) refine.threads = options.threads;
+  PoseInitOptions init = options.init;
+  if (options.threads > 0) init.threads = options.threads;
+
+  auto load = [&](int k, FrameData* f) -> Status {
+    const auto m0 = Clock::now();
+    MOCAP_ASSIGN_OR_RETURN(f->masks, frame_masks->Masks(k, true));
+    report.frames[k].seconds_masks = Seconds(m0);
+    const auto h0 = Clock::now();
+    auto hull = ComputeVisualHull(cameras, f->masks, hull_options);
+    if (!hull.ok()) {
+      return hull.status().WithContext("track: frame " + std::to_string(capture.frame_index(k)));
+    }
+    f->hull = std::move(hull).value();
+    report.frames[k].seconds_hull = Seconds(h0);
+    // The solver's data (the masks' distance transforms, the hull's Embree scene) count as
+    // tracking.
+    const auto p0 = Clock::now();
+    MOCAP_ASSIGN_OR_RETURN(SilhouetteTarget target, SilhouetteTarget::Create(cameras, f->masks));
+    f->target = std::make_unique<SilhouetteTarget>(std::move(target));
+    f->usable = f->hull.mesh.num_faces() > 0;
+    if (!options.write_hulls_to.empty()) {
+      // WriteMesh chooses the format by the extension: written under a temporary stem.
+      const std::string name = FrameName(capture.frame_index(k));
+      const fs::path tmp = options.write_hulls_to / (name + ".tmp.ply");
+      MOCAP_RETURN_IF_ERROR(WriteMesh(f->hull.mesh, tmp));
+      std::error_code ec;
+      fs::rename(tmp, options.write_hulls_to / (name + ".ply"), ec);
+      if (ec) return Internal(tmp.string() + ": cannot rename into place: " + ec.message());
+    }
+    if (f->usable) {
+      MOCAP_ASSIGN_OR_RETURN(f->caster, RayCaster::Create(f->hull.mesh));
+    }
+    report.frames[k].seconds_track = Seconds(p0);
+    return Status::Ok();
+  };
+  auto score = [&](const FrameData& f, const Eigen::VectorXd& q) {
+    return ScoreMesh(*f.target, body.PosedMesh(q), ScoreResolution::kFull);
+  };
+  // The global fit of one frame (recon/fit/pose_init.h).
+  auto from_nothing = [&](const FrameData& f) -> Result<PoseInitResult> {
+    PoseInitData data;
+    data.hull = &f.hull.mesh;
+    data.hull_caster = f.caster.get();
+    data.target = f.target.get();
+    return InitialisePose(body, data, init);
+  };
+
+  report.frames.resize(n);
+  // The floor anchors each frame was solved with, for re-solving it after a drift correction.
+  std::vector<std::vector<PointAnchor>> frame_anchors(n);
+  int last_key = -1;           // position of the last key frame
+  bool need_init = true;       // no pose to track from
+  int next_init_attempt = 0;   // after a failed re-initialisation, wait before the next
+  constexpr int kRetryFrames = 5;
+  // Contacts held: foot point index -> the floor point it is held at.
+  std::map<int, Eigen::Vector3d> held;
+  Points3 prev_foot(feet.size(), 3);
+  bool have_prev_foot = false;
+
+  for (int k = 0; k < n; ++k) {
+    if (progress.Cancelled()) return Cancelled("track: cancelled at frame " + std::to_string(k));
+    TrackFrameReport& fr = report.frames[k];
+    fr.frame = capture.frame_index(k);
+    FrameData f;
+    MOCAP_RETURN_IF_ERROR(load(k, &f));
+    const auto s0 = Clock::now();
+
+    // The prediction: constant velocity from the last two frames, damped.
+    Eigen::VectorXd predicted;
+    if (k >= 1) {
+      predicted = report.frames[k - 1].q;
+      if (k >= 2 && report.frames[k - 1].valid && report.frames[k - 2].valid) {
+        predicted += options.prediction_damping *
+                     PoseDifference(sk, report.frames[k - 1].q, report.frames[k - 2].q);
+      }
+      predicted = sk.Clamp(predicted);
+    }
+
+    if (!f.usable) {
+      // No hull (the subject left the volume, or every mask failed): keep the prediction.
+      fr.q = k >= 1 ? predicted : Eigen::VectorXd::Zero(sk.num_dofs());
+      fr.valid = false;
+      fr.view_iou.assign(cameras.size(), 0.0);
+      need_init = true;
+      held.clear();
+      have_prev_foot = false;
+      fr.seconds_track += Seconds(s0);
+      report.seconds_masks += fr.seconds_masks;
+      report.seconds_hulls += fr.seconds_hull;
+      report.seconds_track += fr.seconds_track;
+      progress.Report("track", static_cast<double>(k + 1) / n,
+                      "frame " + std::to_string(fr.frame) + ": no hull");
+      continue;
+    }
+
+    const auto it = known.find(fr.frame);
+    const bool interval_due =
+        options.key_frame_interval > 0 && last_key >= 0 && k - last_key >= options.key_frame_interval;
+    Eigen::VectorXd q;
+    SilhouetteScore s;
+    bool tracked = false;
+    if (!need_init || k < next_init_attempt) {
+      if (k == 0) return Internal("track: no pose to start from");
+      PoseFitData data = MakePoseFitData(&f.hull.mesh, f.caster.get(), *f.target);
+      data.temporal_reference = &predicted;
+      auto r = refiner->Refine(predicted, data, refine);
+      if (!r.ok()) return r.status().WithContext("track: frame " + std::to_string(fr.frame));
+      q = r->q;
+      // Floor contacts: a foot flat on the floor and nearly still (its heel and ball points
+      // both), found on this solution, is held to the floor at the place its contact began (no
+      // sliding), and the frame solved again from here with those anchors. A heel strike or a
+      // toe-off (one point down, the foot rolling about it) is not a contact.
+      if (options.floor_contacts && !feet.empty()) {
+        const Points3 V = body.PosedVertices(q);
+        const double dt = (fr.frame - report.frames[k - 1].frame) / std::max(1e-6, capture.fps());
+        std::map<int, Eigen::Vector3d> now_held;
+        std::vector<bool> down(feet.size(), false);
+        std::vector<Eigen::Vector3d> place(feet.size());
+        for (size_t i = 0; i < feet.size(); ++i) {
+          const Eigen::Vector3d p = V.row(feet[i].vertex).transpose();
+          const double height = floor_n.dot(p) + floor_d;
+          const double speed =
+              have_prev_foot ? (p - prev_foot.row(i).transpose()).norm() / dt : 1e9;
+          const auto h = held.find(static_cast<int>(i));
+          Eigen::Vector3d at = p - height * floor_n;  // on the floor below the point
+          if (h != held.end()) {
+            // A held point stays held while the frame's data keep it near the floor and near
+            // the place its contact began; lifting the foot pulls it away from both.
+            const Eigen::Vector3d off = p - h->second;
+            const double along = (off - floor_n.dot(off) * floor_n).norm();
+            if (height > options.contact_height || along > options.contact_release) continue;
+            at = h->second;
+          } else if (height > options.contact_height || speed > options.contact_speed) {
+            continue;
+          }
+          down[i] = true;
+          place[i] = at;
+        }
+        for (size_t i = 0; i < feet.size(); ++i) {
+          bool flat = down[i];
+          for (size_t o = 0; o < feet.size(); ++o) {
+            if (feet[o].side == feet[i].side) flat = flat && down[o];
+          }
+          if (flat) now_held[static_cast<int>(i)] = place[i];
+        }
+        held = std::move(now_held);
+        if (!held.empty() && options.contact_weight > 0) {
+          for (const auto& [i, at] : held) {
+            for (const Eigen::Vector3d& dir : {floor_n, t1, t2}) {
+              data.anchors.push_back({feet[i].vertex, dir, dir.dot(at)});
+            }
+            if (std::find(fr.contacts.begin(), fr.contacts.end(), feet[i].joint) ==
+                fr.contacts.end()) {
+              fr.contacts.push_back(feet[i].joint);
+            }
+          }
+          PoseRefineOptions again = refine;
+          again.outer_iterations = std::max(1, refine.outer_iterations - 1);
+          auto r2 = refiner->Refine(q, data, again);
+          if (!r2.ok()) return r2.status().WithContext("track: frame " + std::to_string(fr.frame));
+          r = std::move(r2);
+          q = r->q;
+          frame_anchors[k] = data.anchors;
+        }
+      }
+      fr.model_to_hull_rms = r->model_to_hull_rms;
+      fr.hull_to_model_rms = r->hull_to_model_rms;
+      fr.silhouette_rms = r->silhouette_rms;
+      s = score(f, q);
+      tracked = true;
+    }
+
+    // Key frames: a fitted pose, the interval, lost agreement, or nothing to track from.
+    const bool want_key = !tracked || it != known.end() || interval_due ||
+                          s.mean_iou < options.rekey_iou;
+    if (want_key) {
+      Eigen::VectorXd candidate;
+      SilhouetteScore cs;
+      if (it != known.end()) {
+        candidate = it->second;
+        cs = score(f, candidate);
+      } else {
+        auto found = from_nothing(f);
+        if (found.ok()) {
+          candidate = found->q;
+          cs = found->score;
+          if (!tracked) {
+            fr.model_to_hull_rms = found->refinement.model_to_hull_rms;
+            fr.hull_to_model_rms = found->refinement.hull_to_model_rms;
+            fr.silhouette_rms = found->refinement.silhouette_rms;
+          }
+        } else if (found.status().code() == StatusCode::kCancelled) {
+          return found.status();
+        } else {
+          // No pose from nothing in this frame (a hull no body fits): a bad frame, not the end
+          // of the capture. The tracked pose stays, or the last one; the frame is scored.
+          candidate = tracked ? q : (k >= 1 ? predicted : body.skeleton.Clamp(
+                                                              Eigen::VectorXd::Zero(sk.num_dofs())));
+          cs = score(f, candidate);
+        }
+      }
+      ++report.key_frames;
+      fr.key_frame = true;
+      // The key-frame pose replaces the tracked one where tracking has nothing, has lost
+      // agreement, or is clearly worse: replacing it for a marginal gain would move frames that
+      // were right (and feet held on the floor) for nothing.
+      const bool replace = !tracked ||
+                           (s.mean_iou < options.rekey_iou && cs.cost < s.cost) ||
+                           cs.cost < s.cost - options.key_frame_margin;
+      if (replace) {
+        // Drift: spread the difference between the key-frame pose and the tracked one over the
+        // valid frames since the last key frame, growing linearly from 0 after it to the whole
+        // difference here, so that no frame jumps.
+        if (tracked && last_key >= 0 && k - last_key > 1) {
+          const Eigen::VectorXd delta = PoseDifference(sk, candidate, q);
+          for (int i = last_key + 1; i < k; ++i) {
+            if (!report.frames[i].valid) continue;
+            const double t = static_cast<double>(i - last_key) / (k - last_key);
+            Eigen::VectorXd corrected = sk.Clamp(report.frames[i].q + t * delta);
+            // A frame with feet on the floor is solved again from its corrected pose, with its
+            // anchors and a firm temporal term towards that pose: the correction moves the
+            // body, and the legs give so that the planted feet stay where they were.
+            if (!frame_anchors[i].empty()) {
+              PoseFitData held_data;
+              held_data.anchors = frame_anchors[i];
+              held_data.temporal_reference = &corrected;
+              PoseRefineOptions held_options = refine;
+              held_options.outer_iterations = 1;
+              held_options.prior_weight = 0;
+              held_options.temporal_weight = 1.0;
+              auto held_fit = refiner->Refine(corrected, held_data, held_options);
+              if (!held_fit.ok()) {
+                return held_fit.status().WithContext("track: frame " +
+                                                     std::to_string(report.frames[i].frame));
+              }
+              corrected = held_fit->q;
+            }
+            report.frames[i].q = corrected;
+          }
+        }
+        q = candidate;
+        s = cs;
+        held.clear();
+        fr.contacts.clear();  // the pose is the key frame's, not the one held to the floor
+        frame_anchors[k].clear();
+      }
+      last_key = k;
+    }
+    fr.q = q;
+    fr.view_iou = s.view_iou;
+    fr.mean_iou = s.mean_iou;
+    fr.valid = s.mean_iou >= options.lost_iou;
+    if (fr.valid) {
+      need_init = false;
+    } else {
+      // Lost: the next frames re-initialise from the global fit (after a short wait when this
+      // frame's re-initialisation already failed, so a run of bad frames does not cost a global
+      // search each).
+      held.clear();
+      if (!tracked) next_init_attempt = k + kRetryFrames;
+      need_init = true;
+    }
+    {
+      const Points3 V = body.PosedVertices(q);
+      for (size_t i = 0; i < feet.size(); ++i) prev_foot.row(i) = V.row(feet[i].vertex);
+      have_prev_foot = true;
+    }
+    fr.seconds_track += Seconds(s0);
+    report.seconds_masks += fr.seconds_masks;
+    report.seconds_hulls += fr.seconds_hull;
+    report.seconds_track += fr.seconds_track;
+    progress.Report("track", static_cast<double>(k + 1) / n,
+                    "frame " + std::to_string(fr.frame) + ": mean IoU " +
+                        std::to_string(fr.mean_iou).substr(0, 5) + (fr.key_frame ? " (key)" : "") +
+                        (fr.valid ? "" : " (lost)"));
+  }
+  for (const TrackFrameReport& fr : report.frames) report.valid_frames += fr.valid ? 1 : 0;
+  report.seconds = Seconds(t0);
+  return report;
+}
+
+}  // namespace mocap

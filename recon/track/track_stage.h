@@ -1,0 +1,110 @@
+// Tracking the subject through a capture (Yamamoto's survey, §4), with their personalised body.
+//
+// Per frame: the frame's masks and visual hull; the pose predicted from the last two frames
+// (constant velocity, damped); the pose change solved from the stacked equations of every view
+// (model-to-hull and hull-to-model point-to-plane terms from Embree ray casts, silhouette rays
+// through every view's mask boundary), joint limits as bounds, a temporal term towards the
+// prediction, and floor contacts: a foot found at the floor with near-zero speed is held to it,
+// n^T p = d (§4.2), and at the place along the floor where the contact began (so it does not
+// slide) until the data pull it more than contact_release away or off the floor. The frame's agreement with the masks is measured by rendering the posed
+// model; a frame below `lost_iou` is marked invalid and the next one re-initialises from the
+// global fit (recon/fit/pose_init.h).
+//
+// Drift (§4.3): every key_frame_interval frames, and at a frame whose agreement fell below
+// `rekey_iou`, the pose is re-fitted from scratch; where the key-frame pose is clearly better
+// than the tracked one (key_frame_margin), the difference is spread over the frames since the last key frame by a windowed
+// batch solve (a smooth correction, no jump), and tracking continues from the key frame.
+#pragma once
+
+#include <filesystem>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "model/body_model.h"
+#include "model/status.h"
+#include "recon/capture/capture.h"
+#include "recon/fit/pose_init.h"
+#include "recon/fit/pose_refine.h"
+#include "recon/hull/hull_stage.h"
+#include "recon/hull/visual_hull.h"
+#include "recon/progress.h"
+#include "recon/silhouette/silhouette_stage.h"
+
+namespace mocap {
+
+struct TrackStageOptions {
+  MaskSource masks_from = MaskSource::kAuto;  // masks/ when present (auto), or one of them
+  SilhouetteStageOptions silhouettes;         // when silhouettes are computed from the images
+  // The hulls tracked against (voxel 1 cm, no remeshing by default); min_views 0 and an empty
+  // working volume: chosen as the hull stage does.
+  VisualHullOptions hull;
+  PoseRefineOptions refine;  // the per-frame solve (tracking defaults, see the constructor)
+  PoseInitOptions init;      // re-initialisation and key frames
+  // Frames between key frames re-fitted from scratch, >= 2, or 0 for none; default 60.
+  int key_frame_interval = 60;
+  // Mean silhouette IoU over the views below which a frame is a key frame, in [0, 1]; 0.8.
+  double rekey_iou = 0.8;
+  // A key-frame pose replaces a tracked one that still agrees (mean IoU >= rekey_iou) only when
+  // its silhouette cost (fit/silhouette_score.h) is lower by more than this, >= 0; default 0.05.
+  double key_frame_margin = 0.05;
+  // Mean silhouette IoU below which a frame is lost (valid: false), in [0, rekey_iou]; 0.7.
+  double lost_iou = 0.7;
+  // Damping of the constant-velocity prediction, in [0, 1]: 0 = the last pose, 1 = full
+  // velocity; default 0.7.
+  double prediction_damping = 0.7;
+  bool floor_contacts = true;        // detect foot contacts and hold those feet, default on
+  double contact_height = 0.04;      // a foot's lowest point at most this above the floor (m)
+  double contact_speed = 0.25;       // and its speed at most this (m/s), default 0.25
+  // A held foot is released when the frame's data move it further than this along the floor
+  // from where its contact began (m), > 0; default 0.03.
+  double contact_release = 0.03;
+  // Weight of the contact term (per m^2, over all the held points together), default 1000: a
+  // held point 1 cm off costs as much as a 30 cm mean residual of a data term, so contacts act
+  // as constraints.
+  double contact_weight = 1000.0;
+  int threads = 0;                   // worker threads, 0 = all cores, default 0
+  // When set, each frame's hull is written there as NNNNNN.ply (whole files only); default none.
+  std::filesystem::path write_hulls_to;
+
+  TrackStageOptions();
+  Status Validate() const;
+};
+
+struct TrackFrameReport {
+  int frame = 0;                      // capture frame number
+  bool valid = true;                  // tracked with agreement (mean IoU >= lost_iou)
+  bool key_frame = false;             // re-fitted from scratch
+  Eigen::VectorXd q;                  // the pose (body skeleton layout)
+  std::vector<double> view_iou;       // silhouette agreement per camera
+  double mean_iou = 0;                // over the cameras
+  double model_to_hull_rms = 0;       // residuals of the solve (m)
+  double hull_to_model_rms = 0;
+  double silhouette_rms = 0;
+  std::vector<int> contacts;          // feet held to the floor: skeleton joint indices
+  double seconds_masks = 0;           // reading or computing the masks
+  double seconds_hull = 0;
+  double seconds_track = 0;           // solver data, prediction, solve and scoring
+};
+
+struct TrackStageReport {
+  std::vector<std::string> cameras;
+  std::vector<TrackFrameReport> frames;  // one per capture frame read, in order
+  Eigen::Vector4d floor = Eigen::Vector4d(0, 0, 1, 0);  // the floor plane used
+  int valid_frames = 0;
+  int key_frames = 0;
+  double seconds = 0;
+  double seconds_masks = 0;
+  double seconds_hulls = 0;
+  double seconds_track = 0;
+};
+
+// Tracks `body` through every frame `capture` reads, starting from the fitted poses at the
+// frames in `initial` (capture frame number and pose; may be empty: the first frame is then
+// initialised from nothing).
+Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
+                                  const std::vector<std::pair<int, Eigen::VectorXd>>& initial,
+                                  const TrackStageOptions& options,
+                                  const Progress& progress = {});
+
+}  // namespace mocap

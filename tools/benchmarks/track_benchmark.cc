@@ -1,0 +1,108 @@
+// Speed of tracking and of the whole pipeline (recon/track/track_stage.h, recon/pipeline): a
+// synthetic capture of the template reshaped (1.62 m, heavy thighs and chest, short upper arms,
+// long shanks) in the built-in motion, 8 views of 1024x1024 with the realistic options, fitted
+// once (4 fit frames), then tracked through clips of 100, 200 and 400 frames. Counters per
+// frame, after the first: track_ms (tracking beyond the hull: the solver's data, prediction,
+// solve, contacts, scoring), hull_ms, masks_ms; frames_per_s of tracking with masks and hulls;
+// peak_rss_mb (the process's peak resident memory); and valid. Targets: tracking <= 20 ms a
+// frame, >= 10 frames a second in all, <= 1 GB, cost linear in frames.
+// Run: build/bin/track_benchmark [--benchmark_filter=...]; the captures are rendered into
+// $TMPDIR (or /tmp)/mocap_track_benchmark_N once and reused.
+#include <benchmark/benchmark.h>
+#include <sys/resource.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+
+#include "recon/capture/capture.h"
+#include "recon/fit/fit_stage.h"
+#include "recon/synth/synth_capture.h"
+#include "recon/track/track_stage.h"
+
+namespace mocap {
+namespace {
+
+namespace fs = std::filesystem;
+
+[[noreturn]] void Die(const Status& s) {
+  std::fprintf(stderr, "%s\n", s.ToString().c_str());
+  std::exit(1);
+}
+
+fs::path CaptureOf(int frames) {
+  const char* tmp = std::getenv("TMPDIR");
+  const fs::path dir = fs::path(tmp ? tmp : "/tmp") /
+                       ("mocap_track_benchmark_" + std::to_string(frames));
+  if (fs::is_regular_file(dir / "capture.json")) return dir;
+  SynthOptions so;
+  so.out_dir = dir;
+  so.num_frames = frames;
+  so.EnableRealism();
+  so.shape.stature = 1.62;
+  so.shape.thigh_girth = 1.2;
+  so.shape.chest_girth = 1.15;
+  so.shape.upper_arm_length = 0.92;
+  so.shape.shank_length = 1.07;
+  so.write_truth_meshes = false;
+  auto summary = WriteSyntheticCapture(so);
+  if (!summary.ok()) Die(summary.status());
+  return dir;
+}
+
+// The fitted body and poses of a capture, once per clip length.
+const FitStageReport& FitOf(int frames, const Capture& capture) {
+  static std::map<int, FitStageReport> fits;
+  auto it = fits.find(frames);
+  if (it != fits.end()) return it->second;
+  FitStageOptions fo;
+  fo.fit_frames = 4;
+  fo.write_overlays = false;
+  auto fit = RunFit(capture, fo, CaptureOf(frames) / "benchmark_fit");
+  if (!fit.ok()) Die(fit.status());
+  return fits.emplace(frames, std::move(fit).value()).first->second;
+}
+
+double PeakRssMb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss / 1024.0;
+}
+
+void BM_TrackClip(benchmark::State& state) {
+  const int frames = static_cast<int>(state.range(0));
+  auto capture = Capture::Open(CaptureOf(frames));
+  if (!capture.ok()) Die(capture.status());
+  const FitStageReport& fit = FitOf(frames, *capture);
+  std::vector<std::pair<int, Eigen::VectorXd>> initial;
+  for (const FitFrameReport& f : fit.frames) initial.emplace_back(f.frame, f.q);
+  TrackStageReport last;
+  for (auto _ : state) {
+    auto track = RunTrack(*capture, fit.body, initial, TrackStageOptions());
+    if (!track.ok()) Die(track.status());
+    last = std::move(track).value();
+  }
+  // After the first frame, which is initialised from the fit.
+  double track = 0, hull = 0, masks = 0;
+  for (size_t k = 1; k < last.frames.size(); ++k) {
+    track += last.frames[k].seconds_track;
+    hull += last.frames[k].seconds_hull;
+    masks += last.frames[k].seconds_masks;
+  }
+  const double n = std::max<size_t>(1, last.frames.size() - 1);
+  state.counters["track_ms"] = 1000 * track / n;
+  state.counters["hull_ms"] = 1000 * hull / n;
+  state.counters["masks_ms"] = 1000 * masks / n;
+  state.counters["frames_per_s"] = n / std::max(1e-9, track + hull + masks);
+  state.counters["key_frames"] = last.key_frames;
+  state.counters["valid"] = static_cast<double>(last.valid_frames) / last.frames.size();
+  state.counters["peak_rss_mb"] = PeakRssMb();
+}
+BENCHMARK(BM_TrackClip)->Arg(100)->Arg(200)->Arg(400)->Iterations(1)->Unit(benchmark::kSecond)
+    ->UseRealTime();
+
+}  // namespace
+}  // namespace mocap
+
+BENCHMARK_MAIN();
