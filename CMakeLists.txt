@@ -38,6 +38,8 @@ endif()
 # Layer order: model <- recon <- service <- tools; api <- service, tools.
 add_subdirectory(model)
 add_subdirectory(recon)
+add_subdirectory(api)
+add_subdirectory(service)
 add_subdirectory(tools)
 if(MOCAP_BUILD_TESTS)
   add_subdirectory(tests)

@@ -52,3 +52,12 @@ mocap_add_test(recon_eval_test SOURCES recon/eval_test.cc DEPS mocap_recon nlohm
 # skips with that message otherwise).
 mocap_add_test(tools_blender_bvh_test SOURCES tools/blender_bvh_test.cc
   DEPS mocap_recon nlohmann_json::nlohmann_json LABELS blender)
+find_package(LibArchive REQUIRED)
+mocap_add_test(service_units_test SOURCES service/service_units_test.cc
+  DEPS mocap_service LibArchive::LibArchive)
+mocap_add_test(service_server_test SOURCES service/service_server_test.cc DEPS mocap_service
+  TIMEOUT 300)
+add_test(NAME service_process_test
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/service/service_process_test.sh $<TARGET_FILE:mocap>
+          ${PROJECT_SOURCE_DIR}/api ${CMAKE_BINARY_DIR}/tests/scratch/service_process)
+set_tests_properties(service_process_test PROPERTIES TIMEOUT 300)

@@ -11,8 +11,12 @@ mocap_add_executable(mocap
     mocap/run_command.cc
     mocap/eval_command.cc
     mocap/terminal_progress.cc
+    mocap/serve_command.cc
+    mocap/client_commands.cc
+    mocap/client_batch.cc
   DEPS
     mocap_recon
+    mocap_service
     CLI11::CLI11
 )
 target_compile_definitions(mocap PRIVATE

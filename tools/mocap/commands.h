@@ -29,6 +29,9 @@ void AddConvertCalibCommand(CLI::App& app, Context& context);
 void AddSilhouettesCommand(CLI::App& app, Context& context);
 void AddHullCommand(CLI::App& app, Context& context);
 void AddFitCommand(CLI::App& app, Context& context);
+void AddServeCommand(CLI::App& app, Context& context);
+// submit, jobs, watch, fetch, cancel, batch: clients of `mocap serve`.
+void AddClientCommands(CLI::App& app, Context& context);
 void AddRunCommand(CLI::App& app, Context& context);
 void AddEvalCommand(CLI::App& app, Context& context);
 

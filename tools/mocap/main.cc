@@ -27,6 +27,8 @@ int Run(int argc, char** argv) {
   mocap::cli::AddSilhouettesCommand(app, context);
   mocap::cli::AddHullCommand(app, context);
   mocap::cli::AddFitCommand(app, context);
+  mocap::cli::AddServeCommand(app, context);
+  mocap::cli::AddClientCommands(app, context);
   mocap::cli::AddRunCommand(app, context);
   mocap::cli::AddEvalCommand(app, context);
   try {
