@@ -190,6 +190,7 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     auto hull = ComputeVisualHull(cameras, c.masks, hull_options);
     if (!hull.ok()) return hull.status().WithContext("fit: frame " + std::to_string(c.frame));
     c.hull = std::move(hull).value();
+    c.masks = std::vector<cv::Mat>();  // read again if the frame is chosen
     progress.Report("hulls", static_cast<double>(i + 1) / num_candidates,
                     "frame " + std::to_string(c.frame));
     if (c.hull.mesh.V.rows() == 0) {
@@ -204,6 +205,12 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     c.descriptor = HullDescriptor(c.hull.mesh, capture.floor_plane(), c.height, c.hull.volume);
     c.usable = true;
   }
+  // Only the chosen frames' masks and hulls are needed from here: the others are let go, so the
+  // candidates (40 frames of 8 views) do not all stay in memory; the chosen are read again.
+  auto release = [](CandidateFrame* c) {
+    c->masks = std::vector<cv::Mat>();
+    c->hull.mesh = TriMesh();
+  };
   report.seconds_hulls = Seconds(t_hulls);
 
   // Fit frames: farthest-point sampling of the normalised descriptors from the tallest hull.
@@ -257,8 +264,12 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     }
     std::sort(chosen.begin(), chosen.end());
   }
+  for (int i = 0; i < num_candidates; ++i) {
+    if (std::find(chosen.begin(), chosen.end(), i) == chosen.end()) release(&candidates[i]);
+  }
   for (const int i : chosen) {
     CandidateFrame& c = candidates[i];
+    MOCAP_ASSIGN_OR_RETURN(c.masks, frame_masks->Masks(c.k, true));
     MOCAP_ASSIGN_OR_RETURN(c.caster, RayCaster::Create(c.hull.mesh));
     MOCAP_ASSIGN_OR_RETURN(SilhouetteTarget target, SilhouetteTarget::Create(cameras, c.masks));
     c.target = std::make_unique<SilhouetteTarget>(std::move(target));

@@ -5,6 +5,8 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <memory>
+#include <mutex>
 #include <string>
 #include <utility>
 
@@ -157,13 +159,31 @@ struct SilhouetteTarget::Impl {
   struct View {
     Level full;
     Level search;
-    cv::Mat dist_fg;  // CV_32FC1 (H+2) x (W+2): the image with a one-pixel background border
-    cv::Mat dist_bg;  // the same
+    // CV_32FC1 (H+2) x (W+2), the image with a one-pixel background border: distances to the
+    // foreground and to the background. Computed on first use (DistanceToForeground or
+    // DistanceToBackground, once per view): the shape fit needs them, scoring and the pose
+    // refinement do not, and they are two thirds of the cost of Create.
+    mutable cv::Mat dist_fg;
+    mutable cv::Mat dist_bg;
     std::vector<Eigen::Vector2d> boundary;
     double diagonal = 0;  // full-res image diagonal, pixels
   };
   SilhouetteTargetOptions options;
   std::vector<View> views;
+  std::unique_ptr<std::once_flag[]> distances_once;  // one per view
+
+  // The distance images of view v, computed once, whichever thread asks first.
+  const View& WithDistances(int v) const {
+    const View& view = views[v];
+    std::call_once(distances_once[v], [&view] {
+      cv::Mat padded_fg;  // foreground with a background border
+      cv::copyMakeBorder(view.full.mask, padded_fg, 1, 1, 1, 1, cv::BORDER_CONSTANT,
+                         cv::Scalar(0));
+      view.dist_fg = DistanceToZeros(padded_fg == 0, static_cast<float>(view.diagonal));
+      view.dist_bg = DistanceToZeros(padded_fg, 0.0f);
+    });
+    return view;
+  }
 };
 
 const SilhouetteTarget::Impl& TargetImpl(const SilhouetteTarget& target) { return *target.impl_; }
@@ -198,6 +218,7 @@ Result<SilhouetteTarget> SilhouetteTarget::Create(const std::vector<Camera>& cam
   auto impl = std::make_shared<Impl>();
   impl->options = options;
   impl->views.resize(cameras.size());
+  impl->distances_once = std::make_unique<std::once_flag[]>(cameras.size());
   std::vector<std::string> errors(cameras.size());
   const int n = static_cast<int>(cameras.size());
 #pragma omp parallel for schedule(dynamic, 1)
@@ -216,10 +237,6 @@ Result<SilhouetteTarget> SilhouetteTarget::Create(const std::vector<Camera>& cam
             MakeLevel(small, DownscaleMask(mask01, options.search_scale, small.width, small.height),
                       options.search_scale);
       }
-      cv::Mat padded_fg;  // foreground with a background border
-      cv::copyMakeBorder(mask01, padded_fg, 1, 1, 1, 1, cv::BORDER_CONSTANT, cv::Scalar(0));
-      view.dist_fg = DistanceToZeros(padded_fg == 0, static_cast<float>(view.diagonal));
-      view.dist_bg = DistanceToZeros(padded_fg, 0.0f);
       const auto& contour = view.full.contour;
       for (size_t i = 0; i < contour.size(); i += options.boundary_stride) {
         view.boundary.push_back(contour[i].cast<double>());
@@ -243,13 +260,13 @@ const cv::Mat& SilhouetteTarget::search_mask(int v) const { return impl_->views[
 
 double SilhouetteTarget::DistanceToForeground(int v, const Eigen::Vector2d& px) const {
   double excess = 0;
-  const double d = Bilinear(impl_->views[v].dist_fg, px.x() + 1.0, px.y() + 1.0, &excess);
+  const double d = Bilinear(impl_->WithDistances(v).dist_fg, px.x() + 1.0, px.y() + 1.0, &excess);
   return d + excess;
 }
 
 double SilhouetteTarget::DistanceToBackground(int v, const Eigen::Vector2d& px) const {
   double excess = 0;
-  const double d = Bilinear(impl_->views[v].dist_bg, px.x() + 1.0, px.y() + 1.0, &excess);
+  const double d = Bilinear(impl_->WithDistances(v).dist_bg, px.x() + 1.0, px.y() + 1.0, &excess);
   return excess > 0 ? 0.0 : d;
 }
 
