@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Real processes: `mocap serve` on a loopback port running the real pipeline on a small synthetic
-# capture. End to end (submit, watch, fetch, compared with `mocap hull` on the same capture), a
-# SIGKILL in the middle of a job and a restart (the job completes once, with whole files), and a
-# second, independent client in Python (grpcio, stubs generated from the .proto at test time).
+# capture. End to end (submit, watch, fetch, compared with `mocap hull` and `mocap run` on the
+# same capture), a SIGKILL in the middle of a job and a restart (the job completes once, with
+# whole files), a second, independent client in Python (grpcio, stubs generated from the .proto
+# at test time), batch processing of a folder of captures, and TLS.
 #   service_process_test.sh MOCAP_BINARY PROTO_DIR SCRATCH_DIR
 set -euo pipefail
 MOCAP=$1
@@ -97,7 +98,59 @@ else
   echo "python client: skipped (python3-grpcio and python3-grpc-tools not installed)"
 fi
 
-# 4. SIGTERM drains and exits 0.
+# 4. A MOTION job (the full `mocap run`) end to end: the fetched result folder is the one
+# `mocap run` writes for the same capture.
+START=$(date +%s.%N)
+ID4=$("$MOCAP" submit captures/walk --kind motion --fit-frames 2 --wait --out motion \
+  2>/dev/null) || fail "the motion job failed: $(cat motion/job.log 2>/dev/null)"
+END=$(date +%s.%N)
+"$MOCAP" run captures/walk --out run_direct --fit-frames 2 >/dev/null 2>&1 || fail "mocap run"
+for f in body.glb motion.glb motion.bvh joints.json body.obj fit.json; do
+  [ -s "motion/$f" ] || fail "the motion job's $f is missing"
+done
+cmp -s motion/joints.json run_direct/joints.json || fail "joints.json differs from mocap run's"
+cmp -s motion/motion.bvh run_direct/motion.bvh || fail "motion.bvh differs from mocap run's"
+echo "motion job: ${ID4%%$'\n'*} in $(awk "BEGIN {printf \"%.1f\", $END - $START}") s, joints.json and motion.bvh identical to mocap run's"
+
+# 5. Batch: every capture under a root submitted once; a second run submits nothing new.
+mkdir -p batch/site1 batch/site2
+cp -r captures/walk batch/site1/take1
+cp -r captures/walk batch/site2/take2
+"$MOCAP" batch batch --kind hulls --out batch_out >batch1.out 2>&1 || fail "batch: $(cat batch1.out)"
+[ -s batch_out/site1/take1/report.json ] || fail "batch did not fetch site1/take1: $(cat batch1.out)"
+[ -s batch_out/site2/take2/report.json ] || fail "batch did not fetch site2/take2"
+BEFORE=$("$MOCAP" jobs 2>/dev/null | wc -l)
+"$MOCAP" batch batch --kind hulls --out batch_out >batch2.out 2>&1 || fail "batch again: $(cat batch2.out)"
+AFTER=$("$MOCAP" jobs 2>/dev/null | wc -l)
+[ "$BEFORE" = "$AFTER" ] || fail "the second batch run submitted new jobs ($BEFORE -> $AFTER lines)"
+echo "batch: 2 captures done, a second run submitted nothing new"
+
+# 6. SIGTERM drains and exits 0.
 kill -TERM "$SERVER_PID"; wait "$SERVER_PID" || fail "mocap serve exited non-zero on SIGTERM"
 SERVER_PID=
-echo "3 passed, 0 failed"
+
+# 7. TLS: with a certificate the server speaks TLS only; a client trusting it is answered, a
+# plaintext client is not.
+if command -v openssl >/dev/null; then
+  openssl req -x509 -newkey rsa:2048 -nodes -keyout key.pem -out cert.pem -days 1 \
+    -subj /CN=localhost -addext "subjectAltName=IP:127.0.0.1,DNS:localhost" >/dev/null 2>&1 ||
+    fail "openssl could not make a certificate"
+  rm -f port
+  "$MOCAP" serve --listen 127.0.0.1:0 --data-dir data_tls --port-file port --workers 1 \
+    --tls-cert cert.pem --tls-key key.pem >>serve_tls.log 2>&1 &
+  SERVER_PID=$!
+  for _ in $(seq 1 100); do [ -s port ] && break; sleep 0.1; done
+  [ -s port ] || fail "the TLS server did not start: $(cat serve_tls.log)"
+  TLS_TOKEN=$(awk '!/^#/ {print $1; exit}' data_tls/tokens)
+  "$MOCAP" jobs --server 127.0.0.1:$(cat port) --token "$TLS_TOKEN" --tls --tls-ca cert.pem \
+    >/dev/null 2>&1 || fail "a TLS client trusting the certificate was not answered"
+  if "$MOCAP" jobs --server 127.0.0.1:$(cat port) --token "$TLS_TOKEN" >/dev/null 2>&1; then
+    fail "a plaintext client was answered by the TLS server"
+  fi
+  kill -TERM "$SERVER_PID"; wait "$SERVER_PID" || true
+  SERVER_PID=
+  echo "tls: answered over TLS, refused in plaintext"
+else
+  echo "tls: skipped (openssl not installed)"
+fi
+echo "all passed"
