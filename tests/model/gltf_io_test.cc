@@ -32,6 +32,8 @@ namespace mocap {
 namespace {
 
 namespace fs = std::filesystem;
+using ::mocap::testing::FindOnPath;
+using ::mocap::testing::ShellQuote;
 
 // Appends a box around the segment a -> b (half width `w`) with outward faces.
 void AddBox(const Vec3& a, const Vec3& b, double w, std::vector<Vec3>* v,
@@ -689,30 +691,6 @@ struct ValidatorRun {
   int exit_code = -1;
   nlohmann::json report;
 };
-
-fs::path FindOnPath(const std::string& program) {
-  const char* path = std::getenv("PATH");
-  if (path == nullptr) return {};
-  std::string p = path;
-  size_t start = 0;
-  while (start <= p.size()) {
-    const size_t end = p.find(':', start);
-    const fs::path candidate =
-        fs::path(p.substr(start, end == std::string::npos ? std::string::npos : end - start)) /
-        program;
-    std::error_code ec;
-    if (fs::is_regular_file(candidate, ec)) return candidate;
-    if (end == std::string::npos) break;
-    start = end + 1;
-  }
-  return {};
-}
-
-std::string ShellQuote(const std::string& s) {
-  std::string out = "'";
-  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
-}
 
 class GltfValidator : public ::testing::Test {
  protected:

@@ -35,6 +35,8 @@ namespace mocap {
 namespace {
 
 namespace fs = std::filesystem;
+using ::mocap::testing::FindOnPath;
+using ::mocap::testing::ShellQuote;
 
 std::string ReadFile(const fs::path& p) {
   std::ifstream f(p, std::ios::binary);
@@ -450,27 +452,6 @@ TEST(AtomicFile, AFolderThatIsNotWritableKeepsTheOldFile) {
 }
 
 // --- The Khronos glTF validator on motion.glb (skips when node or the package is absent). ---
-
-fs::path FindOnPath(const std::string& program) {
-  const char* env = std::getenv("PATH");
-  if (env == nullptr) return {};
-  std::stringstream dirs(env);
-  std::string d;
-  while (std::getline(dirs, d, ':')) {
-    std::error_code ec;
-    const fs::path candidate = fs::path(d.empty() ? "." : d) / program;
-    if (fs::is_regular_file(candidate, ec) && access(candidate.c_str(), X_OK) == 0) {
-      return candidate;
-    }
-  }
-  return {};
-}
-
-std::string ShellQuote(const std::string& s) {
-  std::string out = "'";
-  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
-}
 
 TEST_F(MotionGlb, PassesTheKhronosValidator) {
   const fs::path node = FindOnPath("node");

@@ -1,6 +1,9 @@
 #include "tests/support/test_data.h"
 
+#include <unistd.h>
+
 #include <cstdlib>
+#include <sstream>
 #include <system_error>
 
 namespace mocap::testing {
@@ -33,6 +36,27 @@ std::filesystem::path ScratchDir(const std::string& name) {
   fs::remove_all(p, ec);
   fs::create_directories(p);
   return p;
+}
+
+std::filesystem::path FindOnPath(const std::string& program) {
+  const char* env = std::getenv("PATH");
+  if (env == nullptr) return {};
+  std::stringstream dirs(env);
+  std::string d;
+  while (std::getline(dirs, d, ':')) {
+    std::error_code ec;
+    const std::filesystem::path candidate = std::filesystem::path(d.empty() ? "." : d) / program;
+    if (std::filesystem::is_regular_file(candidate, ec) && access(candidate.c_str(), X_OK) == 0) {
+      return candidate;
+    }
+  }
+  return {};
+}
+
+std::string ShellQuote(const std::string& s) {
+  std::string out = "'";
+  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
 }
 
 }  // namespace mocap::testing

@@ -1,4 +1,5 @@
-// Locating test inputs: the third-party data folder and scratch directories.
+// Locating test inputs and tools: the third-party data folder, scratch directories, programs on
+// PATH (for tests that run external checkers).
 #pragma once
 
 #include <filesystem>
@@ -16,6 +17,12 @@ std::filesystem::path SharedDataFile(const std::string& relative);
 // A fresh, empty directory for one test, removed by nothing (left for inspection under the
 // build tree's tests/ folder).
 std::filesystem::path ScratchDir(const std::string& name);
+
+// The first executable file called `program` in a directory of $PATH, or empty.
+std::filesystem::path FindOnPath(const std::string& program);
+
+// `s` quoted for a POSIX shell command line ('...', with embedded quotes escaped).
+std::string ShellQuote(const std::string& s);
 
 }  // namespace mocap::testing
 

@@ -25,27 +25,8 @@ namespace mocap {
 namespace {
 
 namespace fs = std::filesystem;
-
-fs::path FindOnPath(const std::string& program) {
-  const char* env = std::getenv("PATH");
-  if (env == nullptr) return {};
-  std::stringstream dirs(env);
-  std::string d;
-  while (std::getline(dirs, d, ':')) {
-    std::error_code ec;
-    const fs::path candidate = fs::path(d.empty() ? "." : d) / program;
-    if (fs::is_regular_file(candidate, ec) && access(candidate.c_str(), X_OK) == 0) {
-      return candidate;
-    }
-  }
-  return {};
-}
-
-std::string ShellQuote(const std::string& s) {
-  std::string out = "'";
-  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
-}
+using ::mocap::testing::FindOnPath;
+using ::mocap::testing::ShellQuote;
 
 struct BlenderRun {
   int exit_code = -1;

@@ -13,6 +13,20 @@ void AddCaptureFlags(CLI::App* cmd, CaptureFlags* f) {
   cmd->add_option("--cameras", f->cameras, "cameras to use (default all)")->delimiter(',');
 }
 
+void AddMasksFromFlag(CLI::App* cmd, std::string* value) {
+  cmd->add_option("--masks-from", *value,
+                  "masks: the capture's masks/; images: silhouettes from the images; auto: masks/ "
+                  "when present")
+      ->check(CLI::IsMember({"auto", "masks", "images"}))
+      ->capture_default_str();
+}
+
+MaskSource ToMaskSource(const std::string& value) {
+  if (value == "masks") return MaskSource::kMasks;
+  if (value == "images") return MaskSource::kImages;
+  return MaskSource::kAuto;
+}
+
 Result<CaptureOptions> ToCaptureOptions(const CaptureFlags& f) {
   CaptureOptions o;
   o.cameras = f.cameras;

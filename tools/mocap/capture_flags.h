@@ -6,6 +6,7 @@
 
 #include "model/status.h"
 #include "recon/capture/capture.h"
+#include "recon/silhouette/frame_masks.h"
 
 namespace CLI {
 class App;
@@ -24,5 +25,10 @@ void AddCaptureFlags(CLI::App* cmd, CaptureFlags* flags);
 
 // Turns the flags into capture options ("--frames 10:20:2" -> first 10, end 20, step 2).
 Result<CaptureOptions> ToCaptureOptions(const CaptureFlags& flags);
+
+// Registers --masks-from auto|masks|images (default auto) on a subcommand.
+void AddMasksFromFlag(CLI::App* cmd, std::string* value);
+// The mask source a --masks-from value names (checked by the flag: anything else is auto).
+MaskSource ToMaskSource(const std::string& value);
 
 }  // namespace mocap::cli

@@ -33,11 +33,7 @@ void AddFitCommand(CLI::App& app, Context& context) {
                                      "frames examined to choose the fit frames from")
                          ->check(CLI::PositiveNumber)
                          ->capture_default_str();
-  cmd->add_option("--masks-from", *masks_from,
-                  "masks: the capture's masks/; images: silhouettes from the images; auto: masks/ "
-                  "when present")
-      ->check(CLI::IsMember({"auto", "masks", "images"}))
-      ->capture_default_str();
+  AddMasksFromFlag(cmd, masks_from.get());
   cmd->add_option("--voxel", opts->hull.voxel_size, "hull cell size (m)")->capture_default_str();
   cmd->add_option("--tolerance", opts->hull.tolerance,
                   "hull: a cell survives when inside N-K of the N views that see it")
@@ -69,9 +65,7 @@ void AddFitCommand(CLI::App& app, Context& context) {
     o.write_overlays = !*no_overlays;
     o.personalise = !*no_shape;
     o.shape.displacement_field = !*no_field;
-    o.masks_from = *masks_from == "masks"    ? MaskSource::kMasks
-                   : *masks_from == "images" ? MaskSource::kImages
-                                             : MaskSource::kAuto;
+    o.masks_from = ToMaskSource(*masks_from);
     if (const Status valid = o.Validate(); !valid.ok()) {
       std::cerr << "mocap fit: " << valid.message() << "\n";
       context.exit_code = 2;

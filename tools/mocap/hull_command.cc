@@ -32,11 +32,7 @@ void AddHullCommand(CLI::App& app, Context& context) {
                   "view holds a person")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
-  cmd->add_option("--masks-from", *masks_from,
-                  "masks: the capture's masks/; images: silhouettes from the images; auto: masks/ "
-                  "when present")
-      ->check(CLI::IsMember({"auto", "masks", "images"}))
-      ->capture_default_str();
+  AddMasksFromFlag(cmd, masks_from.get());
   auto* mask_close =
       cmd->add_option("--mask-close", opts->silhouettes.learned.clean.close_radius,
                       "with silhouettes from the images: radius of the closing that bridges cracks "
@@ -71,9 +67,7 @@ void AddHullCommand(CLI::App& app, Context& context) {
     if (mask_holes->count() > 0) {
       o.silhouettes.plate.max_hole_fraction = o.silhouettes.learned.clean.max_hole_fraction;
     }
-    o.masks_from = *masks_from == "masks"    ? MaskSource::kMasks
-                   : *masks_from == "images" ? MaskSource::kImages
-                                             : MaskSource::kAuto;
+    o.masks_from = ToMaskSource(*masks_from);
     if (!volume->empty()) {
       std::vector<double> v;
       std::stringstream ss(*volume);

@@ -60,11 +60,7 @@ void AddRunCommand(CLI::App& app, Context& context) {
                   "frames of varied poses to fit the body's shape over")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
-  cmd->add_option("--masks-from", *masks_from,
-                  "masks: the capture's masks/; images: silhouettes from the images; auto: masks/ "
-                  "when present")
-      ->check(CLI::IsMember({"auto", "masks", "images"}))
-      ->capture_default_str();
+  AddMasksFromFlag(cmd, masks_from.get());
   cmd->add_option("--voxel", opts->track.hull.voxel_size, "hull cell size (m), fit and tracking")
       ->capture_default_str();
   cmd->add_option("--tolerance", opts->track.hull.tolerance,
@@ -105,9 +101,7 @@ void AddRunCommand(CLI::App& app, Context& context) {
     o.fit.candidate_frames = std::max(o.fit.candidate_frames, o.fit.fit_frames);
     o.fit.hull.voxel_size = o.track.hull.voxel_size;
     o.fit.hull.tolerance = o.track.hull.tolerance;
-    const MaskSource source = *masks_from == "masks"    ? MaskSource::kMasks
-                              : *masks_from == "images" ? MaskSource::kImages
-                                                        : MaskSource::kAuto;
+    const MaskSource source = ToMaskSource(*masks_from);
     o.fit.masks_from = o.track.masks_from = source;
     o.track.floor_contacts = !*no_contacts;
     if (const Status valid = o.Validate(); !valid.ok()) {
