@@ -270,7 +270,7 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
   for (const int i : chosen) {
     CandidateFrame& c = candidates[i];
     MOCAP_ASSIGN_OR_RETURN(c.masks, frame_masks->Masks(c.k, true));
-    MOCAP_ASSIGN_OR_RETURN(c.caster, RayCaster::Create(c.hull.mesh));
+    MOCAP_ASSIGN_OR_RETURN(c.caster, RayCaster::Create(c.hull.mesh, MeshMotion::kStatic));
     MOCAP_ASSIGN_OR_RETURN(SilhouetteTarget target, SilhouetteTarget::Create(cameras, c.masks));
     c.target = std::make_unique<SilhouetteTarget>(std::move(target));
   }

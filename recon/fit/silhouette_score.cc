@@ -22,15 +22,32 @@ namespace {
 // overflow the rasteriser's fixed-point arithmetic.
 constexpr double kMaxPixelCoordinate = 1e6;
 
+// Distances to the nearest observed contour pixel over a whole image (CV_32FC1), computed on
+// first use.
+struct LazyDistance {
+  std::once_flag once;
+  cv::Mat map;
+};
+
 // One view at one resolution.
 struct Level {
   Camera camera;
   int scale = 1;                         // full-res pixels per pixel of this level
   cv::Mat mask;                          // CV_8UC1, 0 / 255
-  cv::Mat dist_contour;                  // CV_32FC1, distance to the nearest contour pixel
+  // CV_32FC1 over `dist_box`: distance to the nearest contour pixel. At full resolution the box
+  // is the foreground's box with a margin (kContourMargin), where the model's outline lies for
+  // any pose near the observed one; a pixel outside it reads `dist_full`, the whole image's
+  // transform, computed the first time one is asked for. Both hold the exact distances.
+  cv::Mat dist_contour;
+  cv::Rect dist_box;
+  std::shared_ptr<LazyDistance> dist_full;
   std::vector<Eigen::Vector2i> contour;  // every contour pixel (x, y), raster order
   cv::Rect fg_box;                       // bounding box of the foreground, empty when none
 };
+
+// Margin (pixels) around the foreground's box of the full-resolution contour distances computed
+// up front.
+constexpr int kContourMargin = 64;
 
 // Whether pixel (x, y) of a 0 / nonzero mask is foreground with a background 4-neighbour
 // (outside the image is background).
@@ -41,10 +58,11 @@ inline bool IsContour(const cv::Mat& m, int x, int y) {
   return !row[x - 1] || !row[x + 1] || !m.ptr<uint8_t>(y - 1)[x] || !m.ptr<uint8_t>(y + 1)[x];
 }
 
-std::vector<Eigen::Vector2i> ContourPixels(const cv::Mat& mask) {
+// The contour pixels of `mask`, all inside `box` (the foreground's bounding box), raster order.
+std::vector<Eigen::Vector2i> ContourPixels(const cv::Mat& mask, const cv::Rect& box) {
   std::vector<Eigen::Vector2i> out;
-  for (int y = 0; y < mask.rows; ++y) {
-    for (int x = 0; x < mask.cols; ++x) {
+  for (int y = box.y; y < box.y + box.height; ++y) {
+    for (int x = box.x; x < box.x + box.width; ++x) {
       if (IsContour(mask, x, y)) out.emplace_back(x, y);
     }
   }
@@ -83,20 +101,43 @@ cv::Mat DownscaleMask(const cv::Mat& mask, int scale, int width, int height) {
   return out;
 }
 
+// Distances to the contour pixels over `box` of an image of `size` (exact: every contour pixel
+// lies inside the box).
+cv::Mat ContourDistances(const std::vector<Eigen::Vector2i>& contour, const cv::Size& size,
+                         const cv::Rect& box) {
+  cv::Mat sources(box.size(), CV_8UC1, cv::Scalar(255));
+  for (const Eigen::Vector2i& p : contour) sources.at<uint8_t>(p.y() - box.y, p.x() - box.x) = 0;
+  const float diagonal = static_cast<float>(std::hypot(size.width, size.height));
+  return DistanceToZeros(sources, diagonal);
+}
+
 Level MakeLevel(const Camera& camera, const cv::Mat& mask01, int scale) {
   Level L;
   L.camera = camera;
   L.scale = scale;
   L.mask = mask01;
-  L.contour = ContourPixels(mask01);
-  cv::Mat sources(mask01.size(), CV_8UC1, cv::Scalar(255));
-  for (const Eigen::Vector2i& p : L.contour) sources.at<uint8_t>(p.y(), p.x()) = 0;
-  const float diagonal = static_cast<float>(std::hypot(mask01.cols, mask01.rows));
-  L.dist_contour = DistanceToZeros(sources, diagonal);
-  std::vector<cv::Point> fg;
-  cv::findNonZero(mask01, fg);
-  L.fg_box = fg.empty() ? cv::Rect() : cv::boundingRect(fg);
+  L.fg_box = cv::boundingRect(mask01);
+  L.contour = ContourPixels(mask01, L.fg_box);
+  const cv::Rect image(0, 0, mask01.cols, mask01.rows);
+  L.dist_box = image;
+  if (scale == 1 && !L.contour.empty()) {
+    L.dist_box = cv::Rect(L.fg_box.x - kContourMargin, L.fg_box.y - kContourMargin,
+                          L.fg_box.width + 2 * kContourMargin,
+                          L.fg_box.height + 2 * kContourMargin) &
+                 image;
+  }
+  L.dist_contour = ContourDistances(L.contour, mask01.size(), L.dist_box);
+  L.dist_full = std::make_shared<LazyDistance>();
   return L;
+}
+
+// Distance from full pixel (x, y) of the level to the nearest contour pixel.
+float ContourDistanceOutsideBox(const Level& L, int x, int y) {
+  std::call_once(L.dist_full->once, [&L] {
+    L.dist_full->map = ContourDistances(L.contour, L.mask.size(), cv::Rect(0, 0, L.mask.cols,
+                                                                            L.mask.rows));
+  });
+  return L.dist_full->map.at<float>(y, x);
 }
 
 // Bilinear sample of a CV_32FC1 image at (x, y) in its pixel coordinates, clamped to the
@@ -747,13 +788,15 @@ void CompareLevel(const Level& L, const cv::Rect& box, double diagonal, const cv
   for (int y = all.y; y < all.y + all.height; ++y) {
     const uint8_t* mr = m.ptr<uint8_t>(y);
     const uint8_t* tr = L.mask.ptr<uint8_t>(y);
-    const float* dr = L.dist_contour.ptr<float>(y);
+    const bool row_in = y >= L.dist_box.y && y < L.dist_box.y + L.dist_box.height;
+    const float* dr = row_in ? L.dist_contour.ptr<float>(y - L.dist_box.y) : nullptr;
     for (int x = all.x; x < all.x + all.width; ++x) {
       const bool a = mr[x] != 0, b = tr[x] != 0;
       inter += a && b;
       uni += a || b;
       if (a && IsContour(m, x, y)) {
-        to_observed += dr[x];
+        const bool in = row_in && x >= L.dist_box.x && x < L.dist_box.x + L.dist_box.width;
+        to_observed += in ? dr[x - L.dist_box.x] : ContourDistanceOutsideBox(L, x, y);
         s->model_contour.emplace_back(x, y);
       }
     }

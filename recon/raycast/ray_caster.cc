@@ -15,6 +15,18 @@ void EmbreeError(void* /*user*/, RTCError code, const char* message) {
   std::fprintf(stderr, "embree error %d: %s\n", static_cast<int>(code), message ? message : "");
 }
 
+// One Embree device for the process, created on first use: a device owns Embree's thread pool
+// and settings, and creating one per mesh (every frame's hull) costs more than building the
+// mesh's scene. Devices are thread-safe; the device lives until the process ends.
+RTCDevice SharedDevice() {
+  static RTCDevice device = [] {
+    RTCDevice d = rtcNewDevice(nullptr);
+    if (d) rtcSetDeviceErrorFunction(d, EmbreeError, nullptr);
+    return d;
+  }();
+  return device;
+}
+
 }  // namespace
 
 struct RayCaster::Impl {
@@ -22,20 +34,20 @@ struct RayCaster::Impl {
   RTCScene scene = nullptr;
   RTCGeometry geometry = nullptr;
   float* vertices = nullptr;  // Embree-owned, #V x 3 floats plus padding
+  bool deforming = true;      // UpdateVertices() allowed
   // Copies for closest-point queries (double precision).
   Points3 V;
   Faces3 F;
 
   ~Impl() {
     if (scene) rtcReleaseScene(scene);
-    if (device) rtcReleaseDevice(device);
   }
 };
 
 RayCaster::RayCaster(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 RayCaster::~RayCaster() = default;
 
-Result<std::unique_ptr<RayCaster>> RayCaster::Create(const TriMesh& mesh) {
+Result<std::unique_ptr<RayCaster>> RayCaster::Create(const TriMesh& mesh, MeshMotion motion) {
   if (mesh.num_vertices() == 0 || mesh.num_faces() == 0) {
     return InvalidArgument("ray caster: the mesh is empty");
   }
@@ -43,14 +55,19 @@ Result<std::unique_ptr<RayCaster>> RayCaster::Create(const TriMesh& mesh) {
     return InvalidArgument("ray caster: a face indexes a vertex out of range");
   }
   auto impl = std::make_unique<Impl>();
-  impl->device = rtcNewDevice(nullptr);
+  impl->device = SharedDevice();
   if (!impl->device) return Internal("ray caster: Embree could not create a device");
-  rtcSetDeviceErrorFunction(impl->device, EmbreeError, nullptr);
   impl->scene = rtcNewScene(impl->device);
-  rtcSetSceneBuildQuality(impl->scene, RTC_BUILD_QUALITY_MEDIUM);
-  rtcSetSceneFlags(impl->scene, RTC_SCENE_FLAG_DYNAMIC);
+  impl->deforming = motion == MeshMotion::kDeforming;
   RTCGeometry geom = rtcNewGeometry(impl->device, RTC_GEOMETRY_TYPE_TRIANGLE);
-  rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_REFIT);
+  if (impl->deforming) {
+    rtcSetSceneBuildQuality(impl->scene, RTC_BUILD_QUALITY_MEDIUM);
+    rtcSetSceneFlags(impl->scene, RTC_SCENE_FLAG_DYNAMIC);
+    rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_REFIT);
+  } else {
+    // Built once and queried a few thousand times (a frame's hull): the quick Morton build.
+    rtcSetSceneBuildQuality(impl->scene, RTC_BUILD_QUALITY_LOW);
+  }
   // One float of padding at the end: Embree reads vertices with 16-byte loads.
   impl->vertices = static_cast<float*>(
       rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float),
@@ -82,6 +99,9 @@ int RayCaster::num_vertices() const { return static_cast<int>(impl_->V.rows()); 
 int RayCaster::num_faces() const { return static_cast<int>(impl_->F.rows()); }
 
 Status RayCaster::UpdateVertices(const Points3& V) {
+  if (!impl_->deforming) {
+    return FailedPrecondition("ray caster: the mesh was built static; it cannot be updated");
+  }
   if (V.rows() != impl_->V.rows()) {
     return InvalidArgument("ray caster: " + std::to_string(V.rows()) +
                            " vertices given, the mesh has " + std::to_string(impl_->V.rows()));

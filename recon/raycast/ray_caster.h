@@ -33,15 +33,20 @@ struct ClosestPoint {
   double distance = std::numeric_limits<double>::infinity();
 };
 
+// How a caster's mesh is used: a deforming mesh (a posed body) keeps a BVH that UpdateVertices()
+// refits; a static one (a frame's hull) gets a faster build and cannot be updated.
+enum class MeshMotion { kDeforming, kStatic };
+
 class RayCaster {
  public:
   // Builds the scene. Fails for an empty mesh or out-of-range face indices.
-  static Result<std::unique_ptr<RayCaster>> Create(const TriMesh& mesh);
+  static Result<std::unique_ptr<RayCaster>> Create(const TriMesh& mesh,
+                                                   MeshMotion motion = MeshMotion::kDeforming);
   ~RayCaster();
   RayCaster(const RayCaster&) = delete;
   RayCaster& operator=(const RayCaster&) = delete;
 
-  // New positions for the same vertices (V #V by 3); refits the BVH.
+  // New positions for the same vertices (V #V by 3); refits the BVH. Fails for a static mesh.
   Status UpdateVertices(const Points3& V);
 
   int num_vertices() const;

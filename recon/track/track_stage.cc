@@ -125,11 +125,14 @@ std::vector<FootPoint> FindFootPoints(const BodyModel& body) {
 }  // namespace
 
 TrackStageOptions::TrackStageOptions() {
-  hull.voxel_size = 0.01;
+  // 1.5 cm cells: a hull of under half the faces of a 1 cm one (its Embree scene and its hull-to-
+  // model samples cost that much less), and on the accuracy captures no less accurate: the
+  // silhouette rays carry the detail.
+  hull.voxel_size = 0.015;
   hull.surface.target_edge_length = 0;
   // Frame to frame the pose moves little: fewer, shorter passes than a fit from far away, and a
   // temporal term towards the prediction that keeps still parts still.
-  refine.outer_iterations = 3;
+  refine.outer_iterations = 2;
   refine.solver_iterations = 8;
   refine.temporal_weight = 2e-4;
   refine.threads = 0;
@@ -256,7 +259,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       if (ec) return Internal(tmp.string() + ": cannot rename into place: " + ec.message());
     }
     if (f->usable) {
-      MOCAP_ASSIGN_OR_RETURN(f->caster, RayCaster::Create(f->hull.mesh));
+      MOCAP_ASSIGN_OR_RETURN(f->caster, RayCaster::Create(f->hull.mesh, MeshMotion::kStatic));
     }
     report.frames[k].seconds_track = Seconds(p0);
     return Status::Ok();

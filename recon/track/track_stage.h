@@ -36,7 +36,7 @@ namespace mocap {
 struct TrackStageOptions {
   MaskSource masks_from = MaskSource::kAuto;  // masks/ when present (auto), or one of them
   SilhouetteStageOptions silhouettes;         // when silhouettes are computed from the images
-  // The hulls tracked against (voxel 1 cm, no remeshing by default); min_views 0 and an empty
+  // The hulls tracked against (voxel 1.5 cm, no remeshing by default); min_views 0 and an empty
   // working volume: chosen as the hull stage does.
   VisualHullOptions hull;
   PoseRefineOptions refine;  // the per-frame solve (tracking defaults, see the constructor)

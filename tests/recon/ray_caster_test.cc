@@ -56,6 +56,28 @@ TEST(RayCaster, HitsTheCubeWhereGeometrySaysAndMissesBeside) {
   }
 }
 
+// A static caster (a frame's hull) answers the same queries and refuses updates.
+TEST(RayCaster, StaticMeshAnswersLikeADeformingOneAndCannotBeUpdated) {
+  const TriMesh cube = UnitCube();
+  auto deforming = RayCaster::Create(cube);
+  auto fixed = RayCaster::Create(cube, MeshMotion::kStatic);
+  ASSERT_TRUE(deforming.ok() && fixed.ok());
+  int hits = 0;
+  for (int i = 0; i < 25; ++i) {
+    Ray r;
+    r.origin = Eigen::Vector3f(0.1f + 0.035f * i, 0.9f - 0.03f * i, -1.0f);
+    r.direction = Eigen::Vector3f(0.05f * (i % 5), 0.02f, 1.0f).normalized();
+    const RayHit a = (*deforming)->Intersect1(r), b = (*fixed)->Intersect1(r);
+    EXPECT_EQ(a.face, b.face) << i;
+    if (a.face >= 0) EXPECT_NEAR(a.t, b.t, 1e-6) << i;
+    hits += a.face >= 0 ? 1 : 0;
+  }
+  EXPECT_GE(hits, 15);  // most of the rays meet the cube
+  const Status st = (*fixed)->UpdateVertices(cube.V);
+  EXPECT_EQ(st.code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(st.message().find("static"), std::string::npos) << st.message();
+}
+
 TEST(RayCaster, UpdateVerticesMovesTheSurface) {
   TriMesh cube = UnitCube();
   auto caster = RayCaster::Create(cube);

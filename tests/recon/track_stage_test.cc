@@ -31,6 +31,7 @@ namespace {
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 using testing::ScratchDir;
+using testing::SharedDataFile;
 
 struct MotionAccuracy {
   double mpjpe = 0;        // m, over frames and canonical joints
@@ -177,31 +178,64 @@ TEST(TrackStageTest, FarFromDefaultTemplateSubject) {
   EXPECT_LE(acc.slide_max, 0.010);
 }
 
-// The MakeHuman body walking CMU clip 12_03: a real walk, whose feet rest on the floor (the
-// procedural walk's feet slide, so contacts are rare there).
-TEST(TrackStageTest, MakeHumanWalkingHoldsFeetStill) {
-  MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
-  MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
+// The MakeHuman body (another mesh and rig than the template's) walking CMU clip 12_03 from
+// `first_frame`: a real walk, whose feet rest on the floor (the procedural walk's feet slide, so
+// contacts are rare there). `target`: a MakeHuman shape target applied, or none.
+MotionAccuracy TrackMakeHuman(const std::string& name, const std::string& target,
+                              int first_frame) {
+  MotionAccuracy acc;
+  const fs::path bvh = SharedDataFile("bvh/cmu/12_03.bvh");
+  const fs::path mh = SharedDataFile("makehuman/base.obj");
   SynthOptions so;
-  so.out_dir = ScratchDir("track_stage_test_makehuman");
+  so.out_dir = ScratchDir(name);
   fs::remove_all(so.out_dir);
   so.subject = SynthSubject::kMakeHuman;
   so.makehuman_dir = mh.parent_path();
+  if (!target.empty()) so.makehuman_targets = {target};
   so.bvh_path = bvh;
+  so.first_frame = first_frame;
   so.num_frames = 40;
   so.EnableRealism();
   so.write_truth_meshes = false;
   auto synth = WriteSyntheticCapture(so);
-  ASSERT_TRUE(synth.ok()) << synth.status().ToString();
+  EXPECT_TRUE(synth.ok()) << synth.status().ToString();
+  if (!synth.ok()) return acc;
   const Tracked t = FitAndTrack(so.out_dir);
-  ASSERT_EQ(t.track.frames.size(), 40u);
-  const MotionAccuracy acc = Measure(so.out_dir, t.fit.body, t.track);
-  // Asserted: every frame valid, contacts found in a walk and feet held during them (<= 1 cm
-  // of sliding, the bound). Not met yet, so printed rather than asserted: the offset-free
-  // MPJPE <= 15 mm (measured 15.3 mm with contacts, 10.6 mm without: holding the feet costs the
-  // rest of the body a few millimetres) and the raw MPJPE, which holds the difference between
-  // the two rigs' joint centres (fit_stage_test: about 50 mm at the fitted frames).
+  EXPECT_EQ(t.track.frames.size(), 40u);
+  if (t.track.frames.size() != 40u) return acc;
+  return Measure(so.out_dir, t.fit.body, t.track);
+}
+
+TEST(TrackStageTest, MakeHumanWalkingHoldsFeetStill) {
+  MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
+  MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
+  const MotionAccuracy acc = TrackMakeHuman("track_stage_test_makehuman", "", 0);
+  // The bounds: every frame valid, <= 15 mm after removing each joint's mean offset
+  // (measured 11.5 mm), contacts found in a walk and feet held during them (<= 1 cm of sliding;
+  // measured 0.9 mm). The raw MPJPE (measured 51 mm) is printed, not asserted: it holds the
+  // difference between the two rigs' joint centres (fit_stage_test: about 50 mm at the fitted
+  // frames), which the offset-free figure removes.
   EXPECT_GE(acc.valid_share, 0.98);
+  EXPECT_LE(acc.offset_free, 0.015);
+  EXPECT_LE(acc.worst_valid_joint, 0.150);  // measured 120 mm: the rigs' offsets, plus error
+  EXPECT_GE(acc.contact_frames, 10);
+  EXPECT_LE(acc.slide_max, 0.010);
+}
+
+// The same body with one of MakeHuman's shape targets (young, average muscle, minimum weight: a
+// slimmer build), later in the clip.
+TEST(TrackStageTest, MakeHumanWithShapeTarget) {
+  MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
+  MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
+  MOCAP_REQUIRE_SHARED_FILE(
+      target, "makehuman/targets/universal-male-young-averagemuscle-minweight.target");
+  const MotionAccuracy acc = TrackMakeHuman(
+      "track_stage_test_makehuman_target",
+      "targets/universal-male-young-averagemuscle-minweight.target", 120);
+  // The bounds above; measured 12.3 mm offset-free, 0.5 mm of sliding in 25 contact frames, raw
+  // MPJPE 55 mm (the rigs' joint centres).
+  EXPECT_GE(acc.valid_share, 0.98);
+  EXPECT_LE(acc.offset_free, 0.015);
   EXPECT_GE(acc.contact_frames, 10);
   EXPECT_LE(acc.slide_max, 0.010);
 }

@@ -61,7 +61,10 @@ void AddRunCommand(CLI::App& app, Context& context) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   AddMasksFromFlag(cmd, masks_from.get());
-  cmd->add_option("--voxel", opts->track.hull.voxel_size, "hull cell size (m), fit and tracking")
+  cmd->add_option("--voxel", opts->fit.hull.voxel_size, "hull cell size of the body fit (m)")
+      ->capture_default_str();
+  cmd->add_option("--track-voxel", opts->track.hull.voxel_size,
+                  "hull cell size of tracking (m)")
       ->capture_default_str();
   cmd->add_option("--tolerance", opts->track.hull.tolerance,
                   "hull: a cell survives when inside N-K of the N views that see it")
@@ -99,7 +102,6 @@ void AddRunCommand(CLI::App& app, Context& context) {
     o.capture = *co;
     o.out_dir = *out;
     o.fit.candidate_frames = std::max(o.fit.candidate_frames, o.fit.fit_frames);
-    o.fit.hull.voxel_size = o.track.hull.voxel_size;
     o.fit.hull.tolerance = o.track.hull.tolerance;
     const MaskSource source = ToMaskSource(*masks_from);
     o.fit.masks_from = o.track.masks_from = source;
