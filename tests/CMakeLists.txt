@@ -33,6 +33,8 @@ mocap_add_test(recon_procedural_motion_test SOURCES recon/procedural_motion_test
 mocap_add_test(recon_capture_test SOURCES recon/capture_test.cc DEPS mocap_recon)
 mocap_add_test(recon_silhouette_test SOURCES recon/silhouette_test.cc DEPS mocap_recon)
 mocap_add_test(recon_silhouette_stage_test SOURCES recon/silhouette_stage_test.cc DEPS mocap_recon)
+mocap_add_test(recon_silhouette_reference_test SOURCES recon/silhouette_reference_test.cc
+  DEPS mocap_recon)
 
 add_test(NAME cli_test
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:mocap>

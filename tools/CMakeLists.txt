@@ -41,4 +41,8 @@ if(MOCAP_BUILD_BENCHMARKS)
     SOURCES benchmarks/track_benchmark.cc
     DEPS mocap_recon benchmark::benchmark)
   target_include_directories(track_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
+  mocap_add_executable(masks_benchmark
+    SOURCES benchmarks/masks_benchmark.cc
+    DEPS mocap_recon benchmark::benchmark)
+  target_include_directories(masks_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
 endif()
