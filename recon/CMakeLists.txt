@@ -21,6 +21,7 @@ mocap_add_library(mocap_recon
     # hull/: the visual hull, carved coarse to fine from the masks, and its surface
     hull/visual_hull.cc
     hull/hull_stage.cc
+    hull/mask_support.cc
     # silhouette/: background differencing, learned background models, mask cleaning
     silhouette/silhouette.cc
     silhouette/silhouette_stage.cc
@@ -34,6 +35,7 @@ mocap_add_library(mocap_recon
     fit/fit_stage.cc
     # track/: frame-to-frame tracking with floor contacts, key frames and recovery
     track/track_stage.cc
+    track/image_motion.cc
     # pipeline/: the stages in order, as the command line and the service run them
     pipeline/pipeline.cc
     # export/: the motion outputs of a result folder, written whole or not at all

@@ -10,8 +10,8 @@
 #include <cstdint>
 #include <limits>
 #include <map>
-#include <tuple>
 #include <string>
+#include <tuple>
 #include <utility>
 
 #include <opencv2/core.hpp>
@@ -310,6 +310,7 @@ struct Pair {
   Vec3 n = Vec3::Zero();                // plane normal (unit)
   double offset = 0;                    // n . (a point of the plane)
   double residual = 0;                  // at the pose the pair was found at (m)
+  double weight = 1;                    // relative weight within its term (image motion)
 };
 
 // Cauchy's rho(s) = b log(1 + s / b), b = scale^2 (identity for scale 0), as Ceres defines it;
@@ -355,9 +356,10 @@ BlockLayout MakeBlocks(const Skeleton& sk, const ParamLayout& L) {
 // The correspondences of one data term whose model points depend on the same parameter blocks,
 // as one residual block.
 //   e_i = n_i . (sum_k b_ik p_k(x)) - offset_i            the plane distance (m)
-//   r_i = sqrt(w / N) sign(e_i) sqrt(rho(e_i^2))           so that 1/2 r_i^2 = 1/2 w/N rho(e_i^2)
-// with N the term's number of pairs. Variables: the parameter blocks `blocks`. Jacobian:
-//   dr_i/dx = sqrt(w / N) rho'(e_i^2) |e_i| / sqrt(rho(e_i^2)) n_i^T sum_k b_ik J_k(x)
+//   r_i = sqrt(w w_i / N) sign(e_i) sqrt(rho(e_i^2))       so 1/2 r_i^2 = 1/2 w w_i/N rho(e_i^2)
+// with w_i the pair's relative weight (1 but for image motion) and N the sum of the term's w_i
+// (its number of pairs when they are all 1). Variables: the parameter blocks `blocks`. Jacobian:
+//   dr_i/dx = sqrt(w w_i / N) rho'(e_i^2) |e_i| / sqrt(rho(e_i^2)) n_i^T sum_k b_ik J_k(x)
 // (the factor tends to 1 as e_i -> 0), J_k from the kinematic chain (PoseCache). Writing the
 // robust cost as plain squares lets one block carry many pairs with a dense Jacobian, instead of
 // one block per pair; grouping by blocks keeps the Jacobian sparse (a hand does not move the
@@ -366,17 +368,19 @@ class TermResidual final : public ceres::CostFunction {
  public:
   TermResidual(const PoseCache* cache, std::vector<const Pair*> pairs,
                std::vector<std::array<int, 3>> slots, std::vector<int> blocks,
-               const BlockLayout& layout, double weight, int term_pairs, double scale,
+               const BlockLayout& layout, double weight, double term_total, double scale,
                int num_params)
       : cache_(cache),
         pairs_(std::move(pairs)),
         slots_(std::move(slots)),
         blocks_(std::move(blocks)),
         layout_(layout),
-        sqrt_w_(std::sqrt(weight / term_pairs)),
+        sqrt_w_(std::sqrt(weight / term_total)),
         scale_(scale),
         num_params_(num_params) {
     set_num_residuals(static_cast<int>(pairs_.size()));
+    sqrt_pair_w_.reserve(pairs_.size());
+    for (const Pair* p : pairs_) sqrt_pair_w_.push_back(std::sqrt(p->weight));
     for (int b : blocks_) mutable_parameter_block_sizes()->push_back(layout_.size[b]);
   }
 
@@ -397,10 +401,12 @@ class TermResidual final : public ceres::CostFunction {
       const double s = e * e;
       const double rho = Rho(s, scale_);
       const double root = std::sqrt(rho);
-      residuals[i] = sqrt_w_ * (e < 0 ? -root : root);
+      // sqrt_pair_w_ is exactly 1 for unweighted pairs: their values are those without it.
+      const double sqrt_w = sqrt_w_ * sqrt_pair_w_[i];
+      residuals[i] = sqrt_w * (e < 0 ? -root : root);
       if (jacobians == nullptr) continue;
       const double factor =
-          sqrt_w_ * (root > 1e-150 ? RhoDerivative(s, scale_) * std::abs(e) / root : 1.0);
+          sqrt_w * (root > 1e-150 ? RhoDerivative(s, scale_) * std::abs(e) / root : 1.0);
       for (int bi = 0; bi < nb; ++bi) {
         if (jacobians[bi] == nullptr) continue;
         const int first = layout_.first[blocks_[bi]], size = layout_.size[blocks_[bi]];
@@ -425,6 +431,7 @@ class TermResidual final : public ceres::CostFunction {
   const std::vector<int> blocks_;
   const BlockLayout& layout_;
   const double sqrt_w_;
+  std::vector<double> sqrt_pair_w_;  // per pair: sqrt of its relative weight
   const double scale_;
   const int num_params_;
 };
@@ -553,6 +560,7 @@ Status PoseRefineOptions::Validate() const {
                                                     {"hull_to_model_weight", hull_to_model_weight},
                                                     {"silhouette_weight", silhouette_weight},
                                                     {"anchor_weight", anchor_weight},
+                                                    {"image_motion_weight", image_motion_weight},
                                                     {"prior_weight", prior_weight},
                                                     {"temporal_weight", temporal_weight}};
   for (const auto& [name, w] : weights) {
@@ -560,6 +568,10 @@ Status PoseRefineOptions::Validate() const {
   }
   if (!std::isfinite(robust_scale) || robust_scale < 0) {
     return bad("robust_scale", "= " + Num(robust_scale) + " m: must be finite and >= 0");
+  }
+  if (!std::isfinite(image_motion_robust_scale) || image_motion_robust_scale < 0) {
+    return bad("image_motion_robust_scale",
+               "= " + Num(image_motion_robust_scale) + " m: must be finite and >= 0");
   }
   if (!std::isfinite(max_correspondence_distance) || max_correspondence_distance <= 0) {
     return bad("max_correspondence_distance",
@@ -583,9 +595,10 @@ Status PoseRefineOptions::Validate() const {
 
 namespace {
 
-// Correspondences of the three data terms at one pose.
+// Correspondences of the data terms at one pose (anchors and image motion: given, with their
+// residuals at the pose).
 struct Correspondences {
-  std::vector<Pair> model_to_hull, hull_to_model, silhouette, anchors;
+  std::vector<Pair> model_to_hull, hull_to_model, silhouette, anchors, image_motion;
 };
 
 // The frame's data prepared once per call: hull normals, silhouette rays.
@@ -595,6 +608,7 @@ struct PreparedData {
   Points3 hull_face_normals;    // #F by 3
   Points3 hull_vertex_normals;  // #V by 3
   std::vector<PointAnchor> anchors;
+  const std::vector<SurfaceConstraint>* image_motion = nullptr;
   struct View {
     const Camera* camera = nullptr;
     Vec3 centre = Vec3::Zero();
@@ -655,6 +669,27 @@ std::array<double, 3> Barycentric(const Vec3& p, const Vec3& a, const Vec3& b, c
   const double v = (d11 * d20 - d01 * d21) / den;
   const double w = (d00 * d21 - d01 * d20) / den;
   return {1.0 - v - w, v, w};
+}
+
+// The pairs of surface constraints, with their residuals on the posed mesh.
+std::vector<Pair> SurfacePairs(const std::vector<SurfaceConstraint>& constraints,
+                               const TriMesh& posed) {
+  std::vector<Pair> out(constraints.size());
+  for (size_t i = 0; i < constraints.size(); ++i) {
+    const SurfaceConstraint& c = constraints[i];
+    Pair& pair = out[i];
+    Vec3 p = Vec3::Zero();
+    for (int k = 0; k < 3; ++k) {
+      pair.v[k] = posed.F(c.face, k);
+      pair.b[k] = c.barycentric[k];
+      p += c.barycentric[k] * posed.V.row(pair.v[k]).transpose();
+    }
+    pair.n = c.normal;
+    pair.offset = c.offset;
+    pair.weight = c.weight;
+    pair.residual = c.normal.dot(p) - c.offset;
+  }
+  return out;
 }
 
 }  // namespace
@@ -750,17 +785,40 @@ Status PoseRefiner::Impl::CheckInputs(const Eigen::VectorXd& q, const PoseFitDat
     }
     if (!a.normal.allFinite() || std::abs(a.normal.norm() - 1.0) > 1e-6 ||
         !std::isfinite(a.offset)) {
-      return InvalidArgument(where + ": the normal must be a finite unit vector and the offset "
+      return InvalidArgument(where +
+                             ": the normal must be a finite unit vector and the offset "
                              "finite");
     }
   }
   const bool hull_term = data.hull != nullptr &&
                          (options.model_to_hull_weight > 0 || options.hull_to_model_weight > 0);
   const bool sil_term = !data.silhouettes.empty() && options.silhouette_weight > 0;
+  for (size_t i = 0; i < data.image_motion.size(); ++i) {
+    const SurfaceConstraint& c = data.image_motion[i];
+    const std::string where = "data: image_motion[" + std::to_string(i) + "]";
+    if (c.face < 0 || c.face >= model.rest_mesh.num_faces()) {
+      return InvalidArgument(where + ": face " + std::to_string(c.face) +
+                             " is not a face of the model (it has " +
+                             std::to_string(model.rest_mesh.num_faces()) + ")");
+    }
+    if (!c.barycentric.allFinite() || std::abs(c.barycentric.sum() - 1.0) > 1e-6) {
+      return InvalidArgument(where + ": the barycentric weights must be finite and sum to 1");
+    }
+    if (!c.normal.allFinite() || std::abs(c.normal.norm() - 1.0) > 1e-6 ||
+        !std::isfinite(c.offset)) {
+      return InvalidArgument(where +
+                             ": the normal must be a finite unit vector, the offset finite");
+    }
+    if (!std::isfinite(c.weight) || !(c.weight > 0)) {
+      return InvalidArgument(where + ": weight " + Num(c.weight) + " must be finite and > 0");
+    }
+  }
   const bool anchor_term = !data.anchors.empty() && options.anchor_weight > 0;
-  if (!hull_term && !sil_term && !anchor_term) {
+  const bool motion_term = !data.image_motion.empty() && options.image_motion_weight > 0;
+  if (!hull_term && !sil_term && !anchor_term && !motion_term) {
     return InvalidArgument(
-        "data: nothing to fit: no hull, no silhouettes and no anchors (or their weights are 0)");
+        "data: nothing to fit: no hull, no silhouettes, no anchors and no image-motion "
+        "constraints (or their weights are 0)");
   }
   return Status::Ok();
 }
@@ -802,6 +860,7 @@ Result<PreparedData> PoseRefiner::Impl::Prepare(const PoseFitData& data) const {
   p.hull = data.hull;
   p.hull_caster = data.hull_caster;
   p.anchors = data.anchors;
+  p.image_motion = &data.image_motion;
   if (data.hull != nullptr) {
     const TriMesh& h = *data.hull;
     p.hull_face_normals.resize(h.num_faces(), 3);
@@ -1084,6 +1143,10 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       out->anchors.push_back(pair);
     }
   }
+  // Image motion: fixed surface points and planes, their residuals at this pose.
+  if (options.image_motion_weight > 0 && data.image_motion != nullptr) {
+    out->image_motion = SurfacePairs(*data.image_motion, posed);
+  }
   return Status::Ok();
 }
 
@@ -1096,6 +1159,17 @@ double DataCost(const std::vector<Pair>& pairs, double weight, double scale) {
   return 0.5 * weight / pairs.size() * sum;
 }
 
+// DataCost with the pairs' relative weights: 1/2 w / sum_i w_i sum_i w_i rho(r_i^2).
+double WeightedDataCost(const std::vector<Pair>& pairs, double weight, double scale) {
+  if (pairs.empty() || weight <= 0) return 0;
+  double sum = 0, total = 0;
+  for (const Pair& p : pairs) {
+    sum += p.weight * Rho(p.residual * p.residual, scale);
+    total += p.weight;
+  }
+  return 0.5 * weight / total * sum;
+}
+
 }  // namespace
 
 double PoseRefiner::Impl::Cost(const Correspondences& c, const Eigen::VectorXd& q,
@@ -1105,6 +1179,10 @@ double PoseRefiner::Impl::Cost(const Correspondences& c, const Eigen::VectorXd& 
                 DataCost(c.hull_to_model, options.hull_to_model_weight, s) +
                 DataCost(c.silhouette, options.silhouette_weight, s) +
                 DataCost(c.anchors, options.anchor_weight, 0.0);
+  if (!c.image_motion.empty()) {
+    cost += WeightedDataCost(c.image_motion, options.image_motion_weight,
+                             options.image_motion_robust_scale);
+  }
   // The prior and temporal terms over the dofs the solver moves (fixed dofs are constants).
   const ParamLayout L = MakeLayout(options);
   if (options.prior_weight > 0) {
@@ -1148,6 +1226,8 @@ PoseFitResiduals PoseRefiner::Impl::Summarise(const Correspondences& c, const Ei
   r.model_to_hull_pairs = static_cast<int>(c.model_to_hull.size());
   r.hull_to_model_pairs = static_cast<int>(c.hull_to_model.size());
   r.silhouette_pairs = static_cast<int>(c.silhouette.size());
+  r.image_motion_rms = Rms(c.image_motion);
+  r.image_motion_pairs = static_cast<int>(c.image_motion.size());
   return r;
 }
 
@@ -1165,7 +1245,7 @@ Result<Eigen::VectorXd> PoseRefiner::Impl::Solve(const Eigen::VectorXd& q,
   std::vector<int> slot_of_vertex(model.rest_mesh.num_vertices(), -1);
   std::vector<int> vertices;
   const std::vector<Pair>* terms[] = {&corr.model_to_hull, &corr.hull_to_model, &corr.silhouette,
-                                      &corr.anchors};
+                                      &corr.anchors, &corr.image_motion};
   for (const std::vector<Pair>* term : terms) {
     for (const Pair& p : *term) {
       for (int v : p.v) {
@@ -1203,9 +1283,13 @@ Result<Eigen::VectorXd> PoseRefiner::Impl::Solve(const Eigen::VectorXd& q,
       {&corr.model_to_hull, options.model_to_hull_weight, options.robust_scale},
       {&corr.hull_to_model, options.hull_to_model_weight, options.robust_scale},
       {&corr.silhouette, options.silhouette_weight, options.robust_scale},
-      {&corr.anchors, options.anchor_weight, 0.0}};
+      {&corr.anchors, options.anchor_weight, 0.0},
+      {&corr.image_motion, options.image_motion_weight, options.image_motion_robust_scale}};
   for (const auto& [pairs, weight, scale] : weighted) {
     if (pairs->empty() || weight <= 0) continue;
+    // The term's total relative weight: its number of pairs, but for image motion.
+    double total = 0;
+    for (const Pair& pair : *pairs) total += pair.weight;
     struct Group {
       std::vector<const Pair*> pairs;
       std::vector<std::array<int, 3>> slots;
@@ -1236,9 +1320,9 @@ Result<Eigen::VectorXd> PoseRefiner::Impl::Solve(const Eigen::VectorXd& q,
         }
       }
       if (group_blocks.empty()) continue;  // moved by fixed dofs only: a constant
-      costs.push_back(std::make_unique<TermResidual>(
-          cache.get(), std::move(g.pairs), std::move(g.slots), std::move(group_blocks), blocks,
-          weight, static_cast<int>(pairs->size()), scale, np));
+      costs.push_back(std::make_unique<TermResidual>(cache.get(), std::move(g.pairs),
+                                                     std::move(g.slots), std::move(group_blocks),
+                                                     blocks, weight, total, scale, np));
       problem.AddResidualBlock(costs.back().get(), nullptr, ptrs);
     }
   }
@@ -1345,6 +1429,78 @@ Result<PoseFitResiduals> PoseRefiner::Evaluate(const Eigen::VectorXd& q, const P
   return impl_->Summarise(corr, q, data, options);
 }
 
+Result<TermLinearisation> PoseRefiner::LineariseImageMotion(const Eigen::VectorXd& q,
+                                                            const PoseFitData& data,
+                                                            const PoseRefineOptions& options) {
+  MOCAP_RETURN_IF_ERROR(impl_->CheckInputs(q, data, options));
+  const BodyModel& model = impl_->model;
+  const ParamLayout layout = impl_->MakeLayout(options);
+  TermLinearisation out;
+  out.root_rotation_vector = layout.delta_root;
+  const int n = options.image_motion_weight > 0 ? static_cast<int>(data.image_motion.size()) : 0;
+  out.residuals = Eigen::VectorXd::Zero(n);
+  out.jacobian = Eigen::MatrixXd::Zero(n, model.skeleton.num_dofs());
+  if (n == 0 || layout.num_params() == 0) return out;
+
+  // The solver's own pieces, as Solve sets them up: the pose cache at q, one residual block of
+  // every constraint over every parameter block.
+  TriMesh posed;
+  posed.V = model.PosedVertices(q);
+  posed.F = model.rest_mesh.F;
+  const std::vector<Pair> pairs = SurfacePairs(data.image_motion, posed);
+  PassOrigin origin;
+  origin.q_start = q;
+  if (layout.delta_root) origin.R0 = layout.root.Rotation(q.segment<3>(layout.root_rot));
+  std::vector<int> slot_of_vertex(model.rest_mesh.num_vertices(), -1);
+  std::vector<int> vertices;
+  std::vector<const Pair*> pair_ptrs;
+  std::vector<std::array<int, 3>> slots;
+  double total = 0;
+  for (const Pair& p : pairs) {
+    std::array<int, 3> s = {-1, -1, -1};
+    for (int k = 0; k < 3; ++k) {
+      if (slot_of_vertex[p.v[k]] < 0) {
+        slot_of_vertex[p.v[k]] = static_cast<int>(vertices.size());
+        vertices.push_back(p.v[k]);
+      }
+      s[k] = slot_of_vertex[p.v[k]];
+    }
+    pair_ptrs.push_back(&p);
+    slots.push_back(s);
+    total += p.weight;
+  }
+  std::vector<double> x = ParamsFromPose(layout, q);
+  impl_->cache->Reset(layout, origin, std::move(vertices), x.data());
+  impl_->cache->PrepareForEvaluation(/*evaluate_jacobians=*/true, /*new_evaluation_point=*/true);
+  const BlockLayout blocks = MakeBlocks(model.skeleton, layout);
+  const int nb = static_cast<int>(blocks.first.size());
+  std::vector<int> all_blocks(nb);
+  for (int b = 0; b < nb; ++b) all_blocks[b] = b;
+  const TermResidual term(impl_->cache.get(), std::move(pair_ptrs), std::move(slots), all_blocks,
+                          blocks, options.image_motion_weight, total,
+                          options.image_motion_robust_scale, layout.num_params());
+  std::vector<std::vector<double>> block_jacobians(nb);
+  std::vector<double*> jac_ptrs(nb);
+  std::vector<const double*> params(nb);
+  for (int b = 0; b < nb; ++b) {
+    block_jacobians[b].resize(static_cast<size_t>(n) * blocks.size[b]);
+    jac_ptrs[b] = block_jacobians[b].data();
+    params[b] = x.data() + blocks.first[b];
+  }
+  if (!term.Evaluate(params.data(), out.residuals.data(), jac_ptrs.data())) {
+    return Internal("pose refinement: the image-motion term could not be evaluated");
+  }
+  for (int b = 0; b < nb; ++b) {
+    for (int k = 0; k < blocks.size[b]; ++k) {
+      const int d = layout.dof_of_param[blocks.first[b] + k];
+      for (int i = 0; i < n; ++i) {
+        out.jacobian(i, d) = block_jacobians[b][static_cast<size_t>(i) * blocks.size[b] + k];
+      }
+    }
+  }
+  return out;
+}
+
 Result<PoseRefineResult> PoseRefiner::Refine(const Eigen::VectorXd& q0, const PoseFitData& data,
                                              const PoseRefineOptions& options) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -1369,7 +1525,7 @@ Result<PoseRefineResult> PoseRefiner::Refine(const Eigen::VectorXd& q0, const Po
   for (int pass = 0; pass < options.outer_iterations && layout.num_params() > 0; ++pass) {
     if (pass > 0) MOCAP_RETURN_IF_ERROR(find());
     if (corr.model_to_hull.empty() && corr.hull_to_model.empty() && corr.silhouette.empty() &&
-        corr.anchors.empty()) {
+        corr.anchors.empty() && corr.image_motion.empty()) {
       break;  // nothing near the model: no data to move it
     }
     const auto solve_start = std::chrono::steady_clock::now();

@@ -10,6 +10,7 @@
 //        + 1/2 w_prior sum_{j not root} (q_j - mu_j)^2  prior (mu = 0 or a given mean)
 //        + 1/2 w_temporal |q (-) q_ref|^2               temporal term, with a reference
 //        + 1/2 w_anchor / N_a sum_a (n_a . p_a(q) - d_a)^2  anchors (PointAnchor), if any
+//        + 1/2 w_motion / W sum_i w_i rho_m((n_i . p_i(q) - d_i)^2)  image motion, if any
 //
 // with rho Cauchy's loss at robust_scale (metres), so that data weights act on mean squared
 // residuals in m^2 and do not change with the sampling strides. The prior and temporal terms
@@ -25,6 +26,11 @@
 //                   nearest to it in the image: r = m . (p_v(q) - o), m the vertex normal made
 //                   perpendicular to d. |r| is the vertex's distance from the ray across the
 //                   contour; the vertex may slide along the contour and the ray.
+//   image motion    surface points p_i (a face of the model and barycentrics) held to planes
+//                   n_i . p = d_i, the linearised brightness-constancy equations of pixel samples
+//                   (recon/track/image_motion.h), with relative weights w_i (W = sum_i w_i) and
+//                   Cauchy's loss rho_m at image_motion_robust_scale. Unlike the correspondences
+//                   above they are given, and fixed for the whole call.
 // Correspondences whose normals disagree by more than max_normal_angle, or which are further than
 // max_correspondence_distance, are dropped. Joint limits are bounds of the solver; `fixed_dofs`
 // are held at q0. Vertex Jacobians are those of linear blend skinning (SkinnedVertexJacobian);
@@ -72,9 +78,22 @@ std::vector<Eigen::Vector2d> MaskBoundaryPixels(const cv::Mat& mask, int stride)
 // squares (no robust loss). Three anchors with orthogonal normals hold a vertex to a point; one
 // holds it to a plane (a foot on the floor: n^T p = d, Yamamoto's survey §4.2).
 struct PointAnchor {
-  int vertex = -1;                // model vertex index
+  int vertex = -1;                                    // model vertex index
   Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  // unit
-  double offset = 0;              // n . (a point of the plane), metres
+  double offset = 0;                                  // n . (a point of the plane), metres
+};
+
+// A point of the model's surface held to a plane: the residual n . p(q) - offset (metres), with
+// p(q) = sum_k barycentric_k p_{F(face, k)}(q) the barycentric combination of three skinned
+// vertices of the rest mesh's face. The image-motion term's constraints (a pixel's linearised
+// brightness constancy: recon/track/image_motion.h), in a robust loss.
+struct SurfaceConstraint {
+  int face = -1;  // face index of the model's rest mesh
+  // Weights of the face's three vertices, in F's order, summing to 1.
+  Eigen::Vector3d barycentric = Eigen::Vector3d::Constant(1.0 / 3.0);
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  // unit
+  double offset = 0;                                  // n . (a point of the plane), metres
+  double weight = 1;                                  // relative weight in the term, > 0
 };
 
 // One frame's data. Pointers are borrowed and must outlive the call.
@@ -85,6 +104,9 @@ struct PoseFitData {
   const Eigen::VectorXd* temporal_reference = nullptr;  // e.g. the predicted pose (tracking)
   const Eigen::VectorXd* prior_mean = nullptr;          // mean of the prior; null: the rest pose
   std::vector<PointAnchor> anchors;  // environment constraints, e.g. feet on the floor
+  // Image-motion constraints (may be empty), fixed for the call: Refine does not re-find them
+  // per pass.
+  std::vector<SurfaceConstraint> image_motion;
 };
 
 struct PoseRefineOptions {
@@ -94,6 +116,11 @@ struct PoseRefineOptions {
   double hull_to_model_weight = 1.0;  // weight of the hull-to-model term (per m^2), default 1
   double silhouette_weight = 1.0;     // weight of the silhouette term (per m^2), default 1
   double anchor_weight = 1.0;         // weight of the anchor term (per m^2), default 1
+  // Weight of the image-motion term (per m^2, on the weighted mean squared residual), used only
+  // when the data carry image-motion constraints; default 1.
+  double image_motion_weight = 1.0;
+  // Cauchy loss scale of the image-motion term (m); 0 = plain least squares; default 0.004.
+  double image_motion_robust_scale = 0.004;
   // Weight of the prior on the non-root dofs (per rad^2), default 1e-5: a 0.3 rad deviation
   // costs as much as a 1 mm mean residual over a whole data term.
   double prior_weight = 1e-5;
@@ -135,6 +162,20 @@ struct PoseFitResiduals {
   int hull_to_model_pairs = 0;
   int silhouette_pairs = 0;
   int anchors = 0;
+  double image_motion_rms = 0;  // image-motion constraints' plane distances (m), unweighted
+  int image_motion_pairs = 0;   // image-motion constraints used (0 when the weight is 0)
+};
+
+// One data term's residual vector as the solver evaluates it (weights and robust loss applied:
+// 1/2 |residuals|^2 is the term's cost), and its Jacobian with respect to the solver's variables.
+struct TermLinearisation {
+  Eigen::VectorXd residuals;  // #constraints
+  // #constraints by #dofs: column d is d residuals / d q_d, zero for dofs held fixed; except,
+  // when root_rotation_vector, the root's three rotation columns, which are the derivatives with
+  // respect to a rotation vector w (world frame, about the root joint) with R = exp(w) R(q) at
+  // w = 0: the variables the solver uses for the root's rotation.
+  Eigen::MatrixXd jacobian;
+  bool root_rotation_vector = false;
 };
 
 struct PoseRefineResult {
@@ -175,6 +216,12 @@ class PoseRefiner {
   // The cost and residuals at q, as Refine measures them (for comparing candidate poses).
   Result<PoseFitResiduals> Evaluate(const Eigen::VectorXd& q, const PoseFitData& data,
                                     const PoseRefineOptions& options);
+
+  // The image-motion term linearised at q (not clamped), with the residuals and analytic
+  // Jacobians Refine uses: for checking derivatives and for diagnostics. Empty (0 rows) when the
+  // data have no image-motion constraints or their weight is 0.
+  Result<TermLinearisation> LineariseImageMotion(const Eigen::VectorXd& q, const PoseFitData& data,
+                                                 const PoseRefineOptions& options);
 
  private:
   struct Impl;

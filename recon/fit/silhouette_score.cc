@@ -32,8 +32,8 @@ struct LazyDistance {
 // One view at one resolution.
 struct Level {
   Camera camera;
-  int scale = 1;                         // full-res pixels per pixel of this level
-  cv::Mat mask;                          // CV_8UC1, 0 / 255
+  int scale = 1;  // full-res pixels per pixel of this level
+  cv::Mat mask;   // CV_8UC1, 0 / 255
   // CV_32FC1 over `dist_box`: distance to the nearest contour pixel. At full resolution the box
   // is the foreground's box with a margin (kContourMargin), where the model's outline lies for
   // any pose near the observed one; a pixel outside it reads `dist_full`, the whole image's
@@ -121,10 +121,10 @@ Level MakeLevel(const Camera& camera, const cv::Mat& mask01, int scale) {
   const cv::Rect image(0, 0, mask01.cols, mask01.rows);
   L.dist_box = image;
   if (scale == 1 && !L.contour.empty()) {
-    L.dist_box = cv::Rect(L.fg_box.x - kContourMargin, L.fg_box.y - kContourMargin,
-                          L.fg_box.width + 2 * kContourMargin,
-                          L.fg_box.height + 2 * kContourMargin) &
-                 image;
+    L.dist_box =
+        cv::Rect(L.fg_box.x - kContourMargin, L.fg_box.y - kContourMargin,
+                 L.fg_box.width + 2 * kContourMargin, L.fg_box.height + 2 * kContourMargin) &
+        image;
   }
   L.dist_contour = ContourDistances(L.contour, mask01.size(), L.dist_box);
   L.dist_full = std::make_shared<LazyDistance>();
@@ -134,8 +134,8 @@ Level MakeLevel(const Camera& camera, const cv::Mat& mask01, int scale) {
 // Distance from full pixel (x, y) of the level to the nearest contour pixel.
 float ContourDistanceOutsideBox(const Level& L, int x, int y) {
   std::call_once(L.dist_full->once, [&L] {
-    L.dist_full->map = ContourDistances(L.contour, L.mask.size(), cv::Rect(0, 0, L.mask.cols,
-                                                                            L.mask.rows));
+    L.dist_full->map =
+        ContourDistances(L.contour, L.mask.size(), cv::Rect(0, 0, L.mask.cols, L.mask.rows));
   });
   return L.dist_full->map.at<float>(y, x);
 }
@@ -218,8 +218,7 @@ struct SilhouetteTarget::Impl {
     const View& view = views[v];
     std::call_once(distances_once[v], [&view] {
       cv::Mat padded_fg;  // foreground with a background border
-      cv::copyMakeBorder(view.full.mask, padded_fg, 1, 1, 1, 1, cv::BORDER_CONSTANT,
-                         cv::Scalar(0));
+      cv::copyMakeBorder(view.full.mask, padded_fg, 1, 1, 1, 1, cv::BORDER_CONSTANT, cv::Scalar(0));
       view.dist_fg = DistanceToZeros(padded_fg == 0, static_cast<float>(view.diagonal));
       view.dist_bg = DistanceToZeros(padded_fg, 0.0f);
     });

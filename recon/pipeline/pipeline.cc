@@ -68,6 +68,8 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
                       {"view_iou", f.view_iou},
                       {"mean_iou", f.mean_iou},
                       {"contacts", f.contacts},
+                      {"image_motion_constraints", f.image_motion_constraints},
+                      {"mask_parts_dropped", f.mask_parts_dropped},
                       {"residuals_m",
                        {{"model_to_hull_rms", f.model_to_hull_rms},
                         {"hull_to_model_rms", f.hull_to_model_rms},
@@ -75,7 +77,8 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
                       {"timings_s",
                        {{"masks", f.seconds_masks},
                         {"hull", f.seconds_hull},
-                        {"track", f.seconds_track}}}});
+                        {"track", f.seconds_track},
+                        {"wall", f.seconds_wall}}}});
   }
   std::vector<std::string> joint_names;
   for (const Joint& j : body.skeleton.joints()) joint_names.push_back(j.name);
@@ -236,8 +239,8 @@ Result<PipelineReport> RunPipeline(const PipelineOptions& options, const Progres
     j["track"] = TrackJson(track, fit.body);
     const int n = static_cast<int>(track.frames.size());
     if (track.valid_frames < n) {
-      j["warnings"].push_back(std::to_string(n - track.valid_frames) + " of " +
-                              std::to_string(n) + " frames lost (valid: false)");
+      j["warnings"].push_back(std::to_string(n - track.valid_frames) + " of " + std::to_string(n) +
+                              " frames lost (valid: false)");
     }
   }
   report.seconds = Seconds(t0);

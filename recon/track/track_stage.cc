@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <future>
 #include <limits>
 #include <map>
 #include <memory>
@@ -12,6 +13,7 @@
 #include "model/kinematics.h"
 #include "model/mesh_io.h"
 #include "recon/fit/silhouette_score.h"
+#include "recon/hull/mask_support.h"
 #include "recon/raycast/ray_caster.h"
 #include "recon/silhouette/frame_masks.h"
 
@@ -38,6 +40,7 @@ double Wrap(double a) { return std::remainder(a, 2 * kPi); }
 // One frame's data for the solver: masks, hull, its Embree scene, the silhouette target.
 struct FrameData {
   std::vector<cv::Mat> masks;
+  std::vector<cv::Mat> images;  // the frame's images, for the image-motion term only
   HullResult hull;
   std::unique_ptr<RayCaster> caster;
   std::unique_ptr<SilhouetteTarget> target;
@@ -65,8 +68,8 @@ Eigen::VectorXd PoseDifference(const Skeleton& sk, const Eigen::VectorXd& a,
 // The points of each foot that rest on the floor when it is flat: on the sole of the foot
 // segment (vertices the ankle dominates, within 1 cm of its lowest), the rearmost (heel) and the
 // foremost (ball) along the foot and the one furthest from the line through those two (an
-// edge, within 2 cm of the lowest), which together fix the foot segment; and the lowest vertex of the toes. A
-// foot is held only when all its points are.
+// edge, within 2 cm of the lowest), which together fix the foot segment; and the lowest vertex of
+// the toes. A foot is held only when all its points are.
 std::vector<FootPoint> FindFootPoints(const BodyModel& body) {
   std::vector<FootPoint> points;
   const Skeleton& sk = body.skeleton;
@@ -147,7 +150,8 @@ Status TrackStageOptions::Validate() const {
     return bad("key_frame_interval", "must be 0 (none) or >= 2");
   }
   if (!(rekey_iou >= 0 && rekey_iou <= 1)) return bad("rekey_iou", "must be in [0, 1]");
-  if (!(lost_iou >= 0 && lost_iou <= rekey_iou)) return bad("lost_iou", "must be in [0, rekey_iou]");
+  if (!(lost_iou >= 0 && lost_iou <= rekey_iou))
+    return bad("lost_iou", "must be in [0, rekey_iou]");
   if (!(key_frame_margin >= 0 && std::isfinite(key_frame_margin))) {
     return bad("key_frame_margin", "must be finite and >= 0");
   }
@@ -167,6 +171,9 @@ Status TrackStageOptions::Validate() const {
     return bad("contact_weight", "must be finite and >= 0");
   }
   if (threads < 0) return bad("threads", "must be >= 0");
+  if (image_motion) {
+    MOCAP_RETURN_IF_ERROR(image_motion_options.Validate().WithContext("track: image motion"));
+  }
   MOCAP_RETURN_IF_ERROR(silhouettes.Validate().WithContext("track"));
   MOCAP_RETURN_IF_ERROR(refine.Validate().WithContext("track: refine"));
   MOCAP_RETURN_IF_ERROR(init.Validate().WithContext("track: init"));
@@ -186,8 +193,8 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   std::map<int, Eigen::VectorXd> known;  // capture frame number -> fitted pose
   for (const auto& [frame, q] : initial) {
     if (q.size() != sk.num_dofs() || !q.allFinite()) {
-      return InvalidArgument("track: the initial pose of frame " + std::to_string(frame) +
-                             " has " + std::to_string(q.size()) + " entries (the body has " +
+      return InvalidArgument("track: the initial pose of frame " + std::to_string(frame) + " has " +
+                             std::to_string(q.size()) + " entries (the body has " +
                              std::to_string(sk.num_dofs()) + " dofs) or is not finite");
     }
     known[frame] = q;
@@ -205,6 +212,11 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       const std::unique_ptr<FrameMasks> frame_masks,
       FrameMasks::Create(capture, options.masks_from, options.silhouettes, progress));
   MOCAP_ASSIGN_OR_RETURN(std::unique_ptr<PoseRefiner> refiner, PoseRefiner::Create(body));
+  std::unique_ptr<ImageMotionBuilder> motion_builder;
+  if (options.image_motion) {
+    MOCAP_ASSIGN_OR_RETURN(motion_builder, ImageMotionBuilder::Create(body));
+  }
+  std::vector<cv::Mat> previous_images;  // the last frame's, for the image-motion term
   if (!options.write_hulls_to.empty()) {
     std::error_code ec;
     fs::create_directories(options.write_hulls_to, ec);
@@ -235,6 +247,21 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   auto load = [&](int k, FrameData* f) -> Status {
     const auto m0 = Clock::now();
     MOCAP_ASSIGN_OR_RETURN(f->masks, frame_masks->Masks(k, true));
+    if (options.image_motion) {
+      const int nc = capture.num_cameras();
+      f->images.resize(nc);
+      std::vector<Status> errors(nc);
+#pragma omp parallel for schedule(dynamic)
+      for (int c = 0; c < nc; ++c) {
+        auto image = capture.Image(c, k);
+        if (image.ok()) {
+          f->images[c] = std::move(image).value();
+        } else {
+          errors[c] = image.status();
+        }
+      }
+      for (const Status& e : errors) MOCAP_RETURN_IF_ERROR(e.WithContext("track"));
+    }
     report.frames[k].seconds_masks = Seconds(m0);
     const auto h0 = Clock::now();
     auto hull = ComputeVisualHull(cameras, f->masks, hull_options);
@@ -242,6 +269,12 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       return hull.status().WithContext("track: frame " + std::to_string(capture.frame_index(k)));
     }
     f->hull = std::move(hull).value();
+    if (options.consistent_masks && f->hull.mesh.num_vertices() > 0) {
+      MOCAP_ASSIGN_OR_RETURN(MaskSupportResult kept,
+                             KeepHullSupportedParts(cameras, f->masks, f->hull.mesh));
+      f->masks = std::move(kept.masks);
+      for (const int d : kept.parts_dropped) report.frames[k].mask_parts_dropped += d;
+    }
     report.frames[k].seconds_hull = Seconds(h0);
     // The solver's data (the masks' distance transforms, the hull's Embree scene) count as
     // tracking.
@@ -279,21 +312,36 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   report.frames.resize(n);
   // The floor anchors each frame was solved with, for re-solving it after a drift correction.
   std::vector<std::vector<PointAnchor>> frame_anchors(n);
-  int last_key = -1;           // position of the last key frame
-  bool need_init = true;       // no pose to track from
-  int next_init_attempt = 0;   // after a failed re-initialisation, wait before the next
+  int last_key = -1;          // position of the last key frame
+  bool need_init = true;      // no pose to track from
+  int next_init_attempt = 0;  // after a failed re-initialisation, wait before the next
   constexpr int kRetryFrames = 5;
   // Contacts held: foot point index -> the floor point it is held at.
   std::map<int, Eigen::Vector3d> held;
   Points3 prev_foot(feet.size(), 3);
   bool have_prev_foot = false;
 
+  // The next frame's data (masks, hull, its scene, the silhouette target) are prepared on a
+  // second thread while this frame is solved: the solver's own steps run on one core. Declared
+  // after everything the loader uses, so that an early return waits for it before they go.
+  auto start_load = [&](int k) {
+    return std::async(std::launch::async, [&load, k] {
+      auto f = std::make_unique<FrameData>();
+      Status st = load(k, f.get());
+      return std::make_pair(std::move(st), std::move(f));
+    });
+  };
+  std::future<std::pair<Status, std::unique_ptr<FrameData>>> next = start_load(0);
+  auto frame_start = Clock::now();
+
   for (int k = 0; k < n; ++k) {
+    auto [loaded, data_k] = next.get();
     if (progress.Cancelled()) return Cancelled("track: cancelled at frame " + std::to_string(k));
+    MOCAP_RETURN_IF_ERROR(loaded);
+    if (k + 1 < n) next = start_load(k + 1);
     TrackFrameReport& fr = report.frames[k];
     fr.frame = capture.frame_index(k);
-    FrameData f;
-    MOCAP_RETURN_IF_ERROR(load(k, &f));
+    FrameData& f = *data_k;
     const auto s0 = Clock::now();
 
     // The prediction: constant velocity from the last two frames, damped.
@@ -319,14 +367,16 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       report.seconds_masks += fr.seconds_masks;
       report.seconds_hulls += fr.seconds_hull;
       report.seconds_track += fr.seconds_track;
+      fr.seconds_wall = Seconds(frame_start);
+      frame_start = Clock::now();
       progress.Report("track", static_cast<double>(k + 1) / n,
                       "frame " + std::to_string(fr.frame) + ": no hull");
       continue;
     }
 
     const auto it = known.find(fr.frame);
-    const bool interval_due =
-        options.key_frame_interval > 0 && last_key >= 0 && k - last_key >= options.key_frame_interval;
+    const bool interval_due = options.key_frame_interval > 0 && last_key >= 0 &&
+                              k - last_key >= options.key_frame_interval;
     Eigen::VectorXd q;
     SilhouetteScore s;
     bool tracked = false;
@@ -337,6 +387,24 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       auto r = refiner->Refine(predicted, data, refine);
       if (!r.ok()) return r.status().WithContext("track: frame " + std::to_string(fr.frame));
       q = r->q;
+      // Image motion: the body's pixels keep their brightness from the last frame, linearised
+      // at this solution, and one more pass with those equations stacked with the others.
+      if (motion_builder && k >= 1 && report.frames[k - 1].valid && !previous_images.empty()) {
+        auto built = motion_builder->Build(report.frames[k - 1].q, q, cameras, previous_images,
+                                           f.images, options.image_motion_options);
+        if (!built.ok())
+          return built.status().WithContext("track: frame " + std::to_string(fr.frame));
+        if (!built->constraints.empty()) {
+          fr.image_motion_constraints = static_cast<int>(built->constraints.size());
+          data.image_motion = std::move(built->constraints);
+          PoseRefineOptions again = refine;
+          again.outer_iterations = 1;
+          auto r2 = refiner->Refine(q, data, again);
+          if (!r2.ok()) return r2.status().WithContext("track: frame " + std::to_string(fr.frame));
+          r = std::move(r2);
+          q = r->q;
+        }
+      }
       // Floor contacts: a foot flat on the floor and nearly still (its heel and ball points
       // both), found on this solution, is held to the floor at the place its contact began (no
       // sliding), and the frame solved again from here with those anchors. A heel strike or a
@@ -402,8 +470,8 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     }
 
     // Key frames: a fitted pose, the interval, lost agreement, or nothing to track from.
-    const bool want_key = !tracked || it != known.end() || interval_due ||
-                          s.mean_iou < options.rekey_iou;
+    const bool want_key =
+        !tracked || it != known.end() || interval_due || s.mean_iou < options.rekey_iou;
     if (want_key) {
       Eigen::VectorXd candidate;
       SilhouetteScore cs;
@@ -425,8 +493,10 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
         } else {
           // No pose from nothing in this frame (a hull no body fits): a bad frame, not the end
           // of the capture. The tracked pose stays, or the last one; the frame is scored.
-          candidate = tracked ? q : (k >= 1 ? predicted : body.skeleton.Clamp(
-                                                              Eigen::VectorXd::Zero(sk.num_dofs())));
+          candidate = tracked
+                          ? q
+                          : (k >= 1 ? predicted
+                                    : body.skeleton.Clamp(Eigen::VectorXd::Zero(sk.num_dofs())));
           cs = score(f, candidate);
         }
       }
@@ -435,8 +505,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       // The key-frame pose replaces the tracked one where tracking has nothing, has lost
       // agreement, or is clearly worse: replacing it for a marginal gain would move frames that
       // were right (and feet held on the floor) for nothing.
-      const bool replace = !tracked ||
-                           (s.mean_iou < options.rekey_iou && cs.cost < s.cost) ||
+      const bool replace = !tracked || (s.mean_iou < options.rekey_iou && cs.cost < s.cost) ||
                            cs.cost < s.cost - options.key_frame_margin;
       if (replace) {
         // Drift: spread the difference between the key-frame pose and the tracked one over the
@@ -496,10 +565,13 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       for (size_t i = 0; i < feet.size(); ++i) prev_foot.row(i) = V.row(feet[i].vertex);
       have_prev_foot = true;
     }
+    previous_images = std::move(f.images);
     fr.seconds_track += Seconds(s0);
     report.seconds_masks += fr.seconds_masks;
     report.seconds_hulls += fr.seconds_hull;
     report.seconds_track += fr.seconds_track;
+    fr.seconds_wall = Seconds(frame_start);
+    frame_start = Clock::now();
     progress.Report("track", static_cast<double>(k + 1) / n,
                     "frame " + std::to_string(fr.frame) + ": mean IoU " +
                         std::to_string(fr.mean_iou).substr(0, 5) + (fr.key_frame ? " (key)" : "") +

@@ -6,14 +6,15 @@
 // through every view's mask boundary), joint limits as bounds, a temporal term towards the
 // prediction, and floor contacts: a foot found at the floor with near-zero speed is held to it,
 // n^T p = d (§4.2), and at the place along the floor where the contact began (so it does not
-// slide) until the data pull it more than contact_release away or off the floor. The frame's agreement with the masks is measured by rendering the posed
-// model; a frame below `lost_iou` is marked invalid and the next one re-initialises from the
-// global fit (recon/fit/pose_init.h).
+// slide) until the data pull it more than contact_release away or off the floor. The frame's
+// agreement with the masks is measured by rendering the posed model; a frame below `lost_iou` is
+// marked invalid and the next one re-initialises from the global fit (recon/fit/pose_init.h).
 //
 // Drift (§4.3): every key_frame_interval frames, and at a frame whose agreement fell below
 // `rekey_iou`, the pose is re-fitted from scratch; where the key-frame pose is clearly better
-// than the tracked one (key_frame_margin), the difference is spread over the frames since the last key frame by a windowed
-// batch solve (a smooth correction, no jump), and tracking continues from the key frame.
+// than the tracked one (key_frame_margin), the difference is spread over the frames since the last
+// key frame by a windowed batch solve (a smooth correction, no jump), and tracking continues from
+// the key frame.
 #pragma once
 
 #include <filesystem>
@@ -30,6 +31,7 @@
 #include "recon/hull/visual_hull.h"
 #include "recon/progress.h"
 #include "recon/silhouette/silhouette_stage.h"
+#include "recon/track/image_motion.h"
 
 namespace mocap {
 
@@ -53,9 +55,9 @@ struct TrackStageOptions {
   // Damping of the constant-velocity prediction, in [0, 1]: 0 = the last pose, 1 = full
   // velocity; default 0.7.
   double prediction_damping = 0.7;
-  bool floor_contacts = true;        // detect foot contacts and hold those feet, default on
-  double contact_height = 0.04;      // a foot's lowest point at most this above the floor (m)
-  double contact_speed = 0.25;       // and its speed at most this (m/s), default 0.25
+  bool floor_contacts = true;    // detect foot contacts and hold those feet, default on
+  double contact_height = 0.04;  // a foot's lowest point at most this above the floor (m)
+  double contact_speed = 0.25;   // and its speed at most this (m/s), default 0.25
   // A held foot is released when the frame's data move it further than this along the floor
   // from where its contact began (m), > 0; default 0.03.
   double contact_release = 0.03;
@@ -63,7 +65,16 @@ struct TrackStageOptions {
   // held point 1 cm off costs as much as a 30 cm mean residual of a data term, so contacts act
   // as constraints.
   double contact_weight = 1000.0;
-  int threads = 0;                   // worker threads, 0 = all cores, default 0
+  // The survey's image-motion constraint (recon/track/image_motion.h): after a frame's solve,
+  // brightness constancy of the body's pixels between the previous frame's images and this
+  // one's, and one more pass with it (weight: refine.image_motion_weight); default off.
+  bool image_motion = false;
+  // Drop the parts of each mask that no part of the frame's hull projects into: what the other
+  // views do not see (a reflection, a shadow, a bystander in one view) before the solve and the
+  // scoring (recon/hull/mask_support.h); default on.
+  bool consistent_masks = true;
+  ImageMotionOptions image_motion_options;  // its samples
+  int threads = 0;                          // worker threads, 0 = all cores, default 0
   // When set, each frame's hull is written there as NNNNNN.ply (whole files only); default none.
   std::filesystem::path write_hulls_to;
 
@@ -72,24 +83,31 @@ struct TrackStageOptions {
 };
 
 struct TrackFrameReport {
-  int frame = 0;                      // capture frame number
-  bool valid = true;                  // tracked with agreement (mean IoU >= lost_iou)
-  bool key_frame = false;             // re-fitted from scratch
-  Eigen::VectorXd q;                  // the pose (body skeleton layout)
-  std::vector<double> view_iou;       // silhouette agreement per camera
-  double mean_iou = 0;                // over the cameras
-  double model_to_hull_rms = 0;       // residuals of the solve (m)
+  int frame = 0;                 // capture frame number
+  bool valid = true;             // tracked with agreement (mean IoU >= lost_iou)
+  bool key_frame = false;        // re-fitted from scratch
+  Eigen::VectorXd q;             // the pose (body skeleton layout)
+  std::vector<double> view_iou;  // silhouette agreement per camera
+  double mean_iou = 0;           // over the cameras
+  double model_to_hull_rms = 0;  // residuals of the solve (m)
   double hull_to_model_rms = 0;
   double silhouette_rms = 0;
-  std::vector<int> contacts;          // feet held to the floor: skeleton joint indices
-  double seconds_masks = 0;           // reading or computing the masks
+  std::vector<int> contacts;         // feet held to the floor: skeleton joint indices
+  int image_motion_constraints = 0;  // pixel samples of the image-motion term used
+  int mask_parts_dropped = 0;        // mask parts no hull part projects into, all views
+  // Time spent on each step. The next frame's masks, hull and solver data are prepared on a
+  // second thread while a frame is solved, so these add up to more than the wall time.
+  double seconds_masks = 0;  // reading or computing the masks
   double seconds_hull = 0;
-  double seconds_track = 0;           // solver data, prediction, solve and scoring
+  double seconds_track = 0;  // solver data, prediction, solve and scoring
+  // Wall time from the end of the previous frame to the end of this one (waiting for its data
+  // included): 1 / seconds_wall is the rate at which frames come out.
+  double seconds_wall = 0;
 };
 
 struct TrackStageReport {
   std::vector<std::string> cameras;
-  std::vector<TrackFrameReport> frames;  // one per capture frame read, in order
+  std::vector<TrackFrameReport> frames;                 // one per capture frame read, in order
   Eigen::Vector4d floor = Eigen::Vector4d(0, 0, 1, 0);  // the floor plane used
   int valid_frames = 0;
   int key_frames = 0;
@@ -104,7 +122,6 @@ struct TrackStageReport {
 // initialised from nothing).
 Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
                                   const std::vector<std::pair<int, Eigen::VectorXd>>& initial,
-                                  const TrackStageOptions& options,
-                                  const Progress& progress = {});
+                                  const TrackStageOptions& options, const Progress& progress = {});
 
 }  // namespace mocap

@@ -59,8 +59,8 @@ MotionAccuracy Measure(const fs::path& capture_dir, const BodyModel& body,
       if (f["index"].get<int>() == fr.frame) tf = &f;
     }
     if (tf == nullptr) continue;
-    const Points3 est = CanonicalJointPositions(map, body.skeleton,
-                                                ForwardKinematics(body.skeleton, fr.q));
+    const Points3 est =
+        CanonicalJointPositions(map, body.skeleton, ForwardKinematics(body.skeleton, fr.q));
     Points3 diff(nj, 3);
     for (int j = 0; j < nj; ++j) {
       for (int c = 0; c < 3; ++c) diff(j, c) = est(j, c) - (*tf)["joints"][j][c].get<double>();
@@ -103,7 +103,8 @@ MotionAccuracy Measure(const fs::path& capture_dir, const BodyModel& body,
   }
   std::printf(
       "MPJPE %.1f mm, offset-free %.1f mm, worst frame %d %.1f mm, worst valid joint %.1f mm, "
-      "valid %.0f%%, foot slide max %.1f mm in %d contact frames, key frames %d, track %.0f ms/frame "
+      "valid %.0f%%, foot slide max %.1f mm in %d contact frames, key frames %d, track %.0f "
+      "ms/frame "
       "(masks %.0f, hull %.0f)\n",
       1000 * acc.mpjpe, 1000 * acc.offset_free, acc.worst_frame_index, 1000 * acc.worst_frame,
       1000 * acc.worst_valid_joint, 100 * acc.valid_share, 1000 * acc.slide_max, acc.contact_frames,
@@ -181,8 +182,7 @@ TEST(TrackStageTest, FarFromDefaultTemplateSubject) {
 // The MakeHuman body (another mesh and rig than the template's) walking CMU clip 12_03 from
 // `first_frame`: a real walk, whose feet rest on the floor (the procedural walk's feet slide, so
 // contacts are rare there). `target`: a MakeHuman shape target applied, or none.
-MotionAccuracy TrackMakeHuman(const std::string& name, const std::string& target,
-                              int first_frame) {
+MotionAccuracy TrackMakeHuman(const std::string& name, const std::string& target, int first_frame) {
   MotionAccuracy acc;
   const fs::path bvh = SharedDataFile("bvh/cmu/12_03.bvh");
   const fs::path mh = SharedDataFile("makehuman/base.obj");
@@ -229,9 +229,9 @@ TEST(TrackStageTest, MakeHumanWithShapeTarget) {
   MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
   MOCAP_REQUIRE_SHARED_FILE(
       target, "makehuman/targets/universal-male-young-averagemuscle-minweight.target");
-  const MotionAccuracy acc = TrackMakeHuman(
-      "track_stage_test_makehuman_target",
-      "targets/universal-male-young-averagemuscle-minweight.target", 120);
+  const MotionAccuracy acc =
+      TrackMakeHuman("track_stage_test_makehuman_target",
+                     "targets/universal-male-young-averagemuscle-minweight.target", 120);
   // The bounds above; measured 12.3 mm offset-free, 0.5 mm of sliding in 25 contact frames, raw
   // MPJPE 55 mm (the rigs' joint centres).
   EXPECT_GE(acc.valid_share, 0.98);
@@ -277,6 +277,31 @@ TEST(TrackStageTest, OneCorruptedMaskInEveryFrame) {
   const MotionAccuracy acc = Measure(dir, t.fit.body, t.track);
   // The bound with one of the 8 masks corrupted in every frame: MPJPE <= 40 mm.
   EXPECT_LE(acc.mpjpe, 0.040);
+  EXPECT_GE(acc.valid_share, 0.98);
+}
+
+// The image-motion term (off by default: it did not help on the accuracy captures, README) runs
+// through the tracker: every tracked frame after the first gets pixel constraints from the
+// textured body, and the frames stay within the accuracy bound.
+TEST(TrackStageTest, ImageMotionTermIsUsedWhenAskedFor) {
+  const fs::path& dir = SharedCapture();
+  CaptureOptions co;
+  co.end_frame = 8;
+  TrackStageOptions to;
+  to.image_motion = true;
+  const Tracked t = FitAndTrack(dir, co, to);
+  ASSERT_EQ(t.track.frames.size(), 8u);
+  int tracked = 0;
+  for (size_t k = 1; k < t.track.frames.size(); ++k) {
+    const TrackFrameReport& fr = t.track.frames[k];
+    if (fr.key_frame || !t.track.frames[k - 1].valid) continue;
+    // 8 views at 1024 px, stride 2: about 3,000 samples a frame (image_motion_test).
+    EXPECT_GE(fr.image_motion_constraints, 1000) << "frame " << fr.frame;
+    ++tracked;
+  }
+  EXPECT_GE(tracked, 3);
+  const MotionAccuracy acc = Measure(dir, t.fit.body, t.track);
+  EXPECT_LE(acc.mpjpe, 0.030);
   EXPECT_GE(acc.valid_share, 0.98);
 }
 

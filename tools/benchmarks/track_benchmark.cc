@@ -3,7 +3,9 @@
 // long shanks) in the built-in motion, 8 views of 1024x1024 with the realistic options, fitted
 // once (4 fit frames), then tracked through clips of 100, 200 and 400 frames. Counters per
 // frame, after the first: track_ms (tracking beyond the hull: the solver's data, prediction,
-// solve, contacts, scoring), hull_ms, masks_ms; frames_per_s of tracking with masks and hulls;
+// solve, contacts, scoring), hull_ms, masks_ms (these overlap: the next frame is prepared while
+// one is solved), wall_ms (elapsed), key_frame_ms (the key frames' share of it); frames_per_s of
+// tracking with masks and hulls, from the elapsed time;
 // peak_rss_mb (the process's peak resident memory); and valid. Targets: tracking <= 20 ms a
 // frame, >= 10 frames a second in all, <= 1 GB, cost linear in frames.
 // Run: build/bin/track_benchmark [--benchmark_filter=...]; the captures are rendered into
@@ -33,8 +35,8 @@ namespace fs = std::filesystem;
 
 fs::path CaptureOf(int frames) {
   const char* tmp = std::getenv("TMPDIR");
-  const fs::path dir = fs::path(tmp ? tmp : "/tmp") /
-                       ("mocap_track_benchmark_" + std::to_string(frames));
+  const fs::path dir =
+      fs::path(tmp ? tmp : "/tmp") / ("mocap_track_benchmark_" + std::to_string(frames));
   if (fs::is_regular_file(dir / "capture.json")) return dir;
   SynthOptions so;
   so.out_dir = dir;
@@ -83,23 +85,35 @@ void BM_TrackClip(benchmark::State& state) {
     if (!track.ok()) Die(track.status());
     last = std::move(track).value();
   }
-  // After the first frame, which is initialised from the fit.
-  double track = 0, hull = 0, masks = 0;
+  // After the first frame, which is initialised from the fit. The steps' times (track: the
+  // solver's data, prediction, solve, contacts, scoring) overlap, as the next frame is prepared
+  // while one is solved; wall_ms is the elapsed time per frame, and frames_per_s its inverse.
+  double track = 0, hull = 0, masks = 0, wall = 0, key = 0;
   for (size_t k = 1; k < last.frames.size(); ++k) {
     track += last.frames[k].seconds_track;
     hull += last.frames[k].seconds_hull;
     masks += last.frames[k].seconds_masks;
+    wall += last.frames[k].seconds_wall;
+    if (last.frames[k].key_frame) key += last.frames[k].seconds_wall;
   }
   const double n = std::max<size_t>(1, last.frames.size() - 1);
   state.counters["track_ms"] = 1000 * track / n;
   state.counters["hull_ms"] = 1000 * hull / n;
   state.counters["masks_ms"] = 1000 * masks / n;
-  state.counters["frames_per_s"] = n / std::max(1e-9, track + hull + masks);
+  state.counters["wall_ms"] = 1000 * wall / n;
+  // The key frames' global fits, spread over all frames.
+  state.counters["key_frame_ms"] = 1000 * key / n;
+  state.counters["frames_per_s"] = n / std::max(1e-9, wall);
   state.counters["key_frames"] = last.key_frames;
   state.counters["valid"] = static_cast<double>(last.valid_frames) / last.frames.size();
   state.counters["peak_rss_mb"] = PeakRssMb();
 }
-BENCHMARK(BM_TrackClip)->Arg(100)->Arg(200)->Arg(400)->Iterations(1)->Unit(benchmark::kSecond)
+BENCHMARK(BM_TrackClip)
+    ->Arg(100)
+    ->Arg(200)
+    ->Arg(400)
+    ->Iterations(1)
+    ->Unit(benchmark::kSecond)
     ->UseRealTime();
 
 }  // namespace

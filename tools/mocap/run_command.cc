@@ -63,8 +63,7 @@ void AddRunCommand(CLI::App& app, Context& context) {
   AddMasksFromFlag(cmd, masks_from.get());
   cmd->add_option("--voxel", opts->fit.hull.voxel_size, "hull cell size of the body fit (m)")
       ->capture_default_str();
-  cmd->add_option("--track-voxel", opts->track.hull.voxel_size,
-                  "hull cell size of tracking (m)")
+  cmd->add_option("--track-voxel", opts->track.hull.voxel_size, "hull cell size of tracking (m)")
       ->capture_default_str();
   cmd->add_option("--tolerance", opts->track.hull.tolerance,
                   "hull: a cell survives when inside N-K of the N views that see it")
@@ -86,6 +85,8 @@ void AddRunCommand(CLI::App& app, Context& context) {
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   cmd->add_flag("--no-contacts", *no_contacts, "do not hold feet to the floor");
+  cmd->add_flag("--image-motion", opts->track.image_motion,
+                "add the image-motion (optical-flow) term to tracking");
   cmd->add_flag("--hulls", opts->write_hulls, "also write hulls/NNNNNN.ply");
   cmd->add_flag("--resume", opts->resume,
                 "reuse the fit (body.glb, fit.json) of an earlier run into the same folder");
