@@ -70,6 +70,9 @@ struct View {
   // affine function of the lattice index (SetLattice).
   Vec3 lattice0 = Vec3::Zero(), lattice_dx = Vec3::Zero(), lattice_dy = Vec3::Zero(),
        lattice_dz = Vec3::Zero();
+  // The terms of that sum per lattice index, 3 per entry: lattice0 + i dx, j dy and k dz, each
+  // rounded as in the sum, so that (along_x[i] + along_y[j]) + along_z[k] is it to the last bit.
+  std::vector<double> along_x, along_y, along_z;
 
   // Pixel of a world point and its camera-frame depth; false when not in front of the camera.
   bool Project(const Vec3& p, Eigen::Vector2d* px, double* depth) const {
@@ -166,8 +169,10 @@ struct Lattice {
   Vec3 Point(int i, int j, int k) const { return min + spacing * Vec3(i + 0.5, j + 0.5, k + 0.5); }
 };
 
-// Sets the views' affine projection of the lattice's points (pinhole views only).
-void SetLattice(const Lattice& l, std::vector<View>* views) {
+// Sets the views' affine projection of the lattice's points (pinhole views only), with its
+// per-index terms when `tables` (else the sum is formed for each point, as DenseCarve and the
+// exhaustive evaluation do; the two agree to the last bit).
+void SetLattice(const Lattice& l, bool tables, std::vector<View>* views) {
   for (View& v : *views) {
     if (!v.pinhole) continue;
     const Camera& cam = *v.camera;
@@ -176,21 +181,58 @@ void SetLattice(const Lattice& l, std::vector<View>* views) {
     v.lattice_dx = l.spacing * KR.col(0);
     v.lattice_dy = l.spacing * KR.col(1);
     v.lattice_dz = l.spacing * KR.col(2);
+    if (!tables) continue;
+    v.along_x.resize(3 * static_cast<size_t>(l.dims[0]));
+    v.along_y.resize(3 * static_cast<size_t>(l.dims[1]));
+    v.along_z.resize(3 * static_cast<size_t>(l.dims[2]));
+    for (int i = 0; i < l.dims[0]; ++i) {
+      const Vec3 t = v.lattice0 + static_cast<double>(i) * v.lattice_dx;
+      for (int c = 0; c < 3; ++c) v.along_x[3 * i + c] = t[c];
+    }
+    for (int j = 0; j < l.dims[1]; ++j) {
+      const Vec3 t = static_cast<double>(j) * v.lattice_dy;
+      for (int c = 0; c < 3; ++c) v.along_y[3 * j + c] = t[c];
+    }
+    for (int k = 0; k < l.dims[2]; ++k) {
+      const Vec3 t = static_cast<double>(k) * v.lattice_dz;
+      for (int c = 0; c < 3; ++c) v.along_z[3 * k + c] = t[c];
+    }
   }
 }
+
+#if defined(__GNUC__)
+#define MOCAP_HULL_INLINE inline __attribute__((always_inline))
+#else
+#define MOCAP_HULL_INLINE inline
+#endif
 
 // Pixel and camera-frame depth of lattice point (i, j, k) in a view; false when the point is not
 // in front of the camera or not in the image. Every per-point decision of the carving (and of
 // DenseCarve) goes through here, so that they all agree to the last bit.
-inline bool ProjectLatticePoint(const View& v, const Lattice& l, int i, int j, int k,
-                                Eigen::Vector2d* px, double* depth) {
+// With the per-index terms (SetLattice) inside the lattice, the full sum elsewhere.
+MOCAP_HULL_INLINE bool ProjectLatticePoint(const View& v, const Lattice& l, int i, int j, int k,
+                                           Eigen::Vector2d* px, double* depth) {
   if (v.pinhole) {
-    const Vec3 h = v.lattice0 + static_cast<double>(i) * v.lattice_dx +
-                   static_cast<double>(j) * v.lattice_dy + static_cast<double>(k) * v.lattice_dz;
-    if (!(h.z() > Camera::kMinDepth)) return false;
-    const double inv = 1.0 / h.z();
-    *px = Eigen::Vector2d(h.x() * inv, h.y() * inv);
-    *depth = h.z();
+    double hx, hy, hz;
+    if (i >= 0 && j >= 0 && k >= 0 && i < l.dims[0] && j < l.dims[1] && k < l.dims[2] &&
+        !v.along_x.empty()) {
+      const double* a = &v.along_x[3 * i];
+      const double* b = &v.along_y[3 * j];
+      const double* c = &v.along_z[3 * k];
+      hx = (a[0] + b[0]) + c[0];
+      hy = (a[1] + b[1]) + c[1];
+      hz = (a[2] + b[2]) + c[2];
+    } else {
+      const Vec3 h = v.lattice0 + static_cast<double>(i) * v.lattice_dx +
+                     static_cast<double>(j) * v.lattice_dy + static_cast<double>(k) * v.lattice_dz;
+      hx = h.x();
+      hy = h.y();
+      hz = h.z();
+    }
+    if (!(hz > Camera::kMinDepth)) return false;
+    const double inv = 1.0 / hz;
+    *px = Eigen::Vector2d(hx * inv, hy * inv);
+    *depth = hz;
   } else if (!v.Project(l.Point(i, j, k), px, depth)) {
     return false;
   }
@@ -199,7 +241,7 @@ inline bool ProjectLatticePoint(const View& v, const Lattice& l, int i, int j, i
 
 // The signed distance (pixels) at a projected point inside the image, bilinear between the
 // four nearest pixel centres (clamped at the image's border).
-inline double SignedDistanceAt(const View& v, const Eigen::Vector2d& px) {
+MOCAP_HULL_INLINE double SignedDistanceAt(const View& v, const Eigen::Vector2d& px) {
   // The common case first: all four pixels in the region of interest, no clamping. The offsets
   // from the region's corner are exact (an integer subtracted from a smaller-or-equal double),
   // so this gives exactly what the general case below gives.
@@ -236,6 +278,20 @@ inline double SignedDistanceAt(const View& v, const Eigen::Vector2d& px) {
 // of the surface's cubes, whose field values the surface needs anyway.)
 double FieldAt(const std::vector<View>& views, const Lattice& l, int tolerance, int min_views,
                double inside_value, int i, int j, int k) {
+  if (tolerance == 0) {  // the strict hull: the largest value, no list of them
+    int seen = 0;
+    double largest = -std::numeric_limits<double>::infinity();
+    for (const View& v : views) {
+      Eigen::Vector2d px;
+      double depth;
+      if (!ProjectLatticePoint(v, l, i, j, k, &px, &depth)) continue;
+      largest = std::max(largest, SignedDistanceAt(v, px) * depth / v.focal);
+      ++seen;
+    }
+    if (seen < min_views) return -inside_value;
+    if (seen == 0) return inside_value;
+    return largest;
+  }
   double sd[64];
   double* values = sd;
   std::vector<double> heap;
@@ -258,6 +314,86 @@ double FieldAt(const std::vector<View>& views, const Lattice& l, int tolerance, 
   if (tolerance == 0) return largest;  // the strict hull
   std::nth_element(values, values + tolerance, values + seen, std::greater<double>());
   return values[tolerance];
+}
+
+// FieldAt at up to kFieldBatch lattice points at once, `values[p]` for `points[p]`: view after
+// view over all the points, which project close together, so that the tables' cache lines are
+// shared and the work of different points overlaps. The values are exactly FieldAt's. For the
+// strict hull only the largest per-view value counts, and a division costs as much as the rest of
+// a view's work: each view's value is first estimated with the focal length's reciprocal (within
+// 4 units in the last place of the exact quotient), and the exact quotient is taken only for the
+// views whose estimate comes within 1e-12 (relative) of the largest estimate, which always
+// include the view of the exact maximum.
+constexpr int kFieldBatch = 64;
+void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance, int min_views,
+                double inside_value, const std::array<int, 3>* points, int num_points,
+                double* values) {
+  const int n = static_cast<int>(views.size());
+  if (n > 64 || num_points > kFieldBatch) {
+    for (int p = 0; p < num_points; ++p) {
+      values[p] = FieldAt(views, l, tolerance, min_views, inside_value, points[p][0], points[p][1],
+                          points[p][2]);
+    }
+    return;
+  }
+  int seen[kFieldBatch];
+  double largest[kFieldBatch];
+  // Per point and view (point-major, n per point): signed distance times depth, and for the
+  // strict hull its estimated quotient (-infinity where the view does not see the point). With a
+  // tolerance the first n entries of a point hold its views' exact values in view order instead.
+  thread_local std::vector<double> products, estimates;
+  products.resize(static_cast<size_t>(kFieldBatch) * 64);
+  estimates.resize(static_cast<size_t>(kFieldBatch) * 64);
+  for (int p = 0; p < num_points; ++p) {
+    seen[p] = 0;
+    largest[p] = -std::numeric_limits<double>::infinity();
+  }
+  constexpr double kUnseen = -std::numeric_limits<double>::infinity();
+  for (int vi = 0; vi < n; ++vi) {
+    const View& v = views[vi];
+    const double inv_focal = 1.0 / v.focal;
+    for (int p = 0; p < num_points; ++p) {
+      const size_t at = static_cast<size_t>(p) * n + vi;
+      Eigen::Vector2d px;
+      double depth;
+      if (!ProjectLatticePoint(v, l, points[p][0], points[p][1], points[p][2], &px, &depth)) {
+        estimates[at] = kUnseen;
+        continue;
+      }
+      const double x = SignedDistanceAt(v, px) * depth;
+      if (tolerance == 0) {
+        products[at] = x;
+        const double e = x * inv_focal;
+        estimates[at] = e;
+        largest[p] = std::max(largest[p], e);
+      } else {
+        products[static_cast<size_t>(p) * n + seen[p]] = x / v.focal;
+      }
+      ++seen[p];
+    }
+  }
+  for (int p = 0; p < num_points; ++p) {
+    if (seen[p] < min_views) {
+      values[p] = -inside_value;
+    } else if (seen[p] <= tolerance) {
+      values[p] = inside_value;
+    } else if (tolerance == 0) {
+      const double m = largest[p];
+      const double threshold = m - (1e-12 * std::abs(m) + 1e-300);
+      double best = kUnseen;
+      const size_t row = static_cast<size_t>(p) * n;
+      for (int vi = 0; vi < n; ++vi) {
+        if (estimates[row + vi] >= threshold) {
+          best = std::max(best, products[row + vi] / views[vi].focal);
+        }
+      }
+      values[p] = best;
+    } else {
+      double* first = &products[static_cast<size_t>(p) * n];
+      std::nth_element(first, first + tolerance, first + seen[p], std::greater<double>());
+      values[p] = first[tolerance];
+    }
+  }
 }
 
 // Whether lattice point (i, j, k) is occupied: at least min_views views see it and at most
@@ -389,13 +525,23 @@ struct BlockOutput {
 
 class Carver {
  public:
-  Carver(const std::vector<View>& views, const Lattice& lattice, int tolerance, int min_views)
-      : views_(views), l_(lattice), tolerance_(tolerance), min_views_(min_views) {}
+  Carver(const std::vector<View>& views, const Lattice& lattice, int tolerance, int min_views,
+         bool exhaustive, bool inherit)
+      : views_(views),
+        l_(lattice),
+        tolerance_(tolerance),
+        min_views_(min_views),
+        exhaustive_(exhaustive),
+        inherit_(inherit && views.size() <= 64) {}
 
   double inside_value() const { return -l_.spacing; }
 
   // Carves the cube of `size` lattice points per side whose first point is `lo`, at `level`.
-  void Carve(const std::array<int, 3>& lo, int size, int level, BlockOutput* out) const {
+  // `parent`: null, or per view what it said of the enclosing block, whose sphere holds this
+  // block's; a verdict other than kUnknown holds for every point of this block too and is taken
+  // as it is (the carving stays exact; only which blocks are split further changes).
+  void Carve(const std::array<int, 3>& lo, int size, int level, BlockOutput* out,
+             const Verdict* parent = nullptr) const {
     if (size == 1) {
       ++out->tested[level];
       out->samples.push_back(
@@ -413,9 +559,14 @@ class Carver {
     int outside = 0, may_carve = 0, seen = 0, unseen = 0;
     // Neighbouring blocks are mostly carved by the same view: start with the one that carved
     // the last block. The outcome does not depend on the order, only the work does.
+    Verdict verdicts[64];
     for (int m = 0; m < n; ++m) {
       const int vi = (out->first_view + m) % n;
-      switch (ClassifySphere(views_[vi], centre, radius)) {
+      const Verdict verdict = parent != nullptr && parent[vi] != Verdict::kUnknown
+                                  ? parent[vi]
+                                  : ClassifySphere(views_[vi], centre, radius);
+      if (inherit_) verdicts[vi] = verdict;
+      switch (verdict) {
         case Verdict::kOutside:
           ++outside;
           ++may_carve;
@@ -444,12 +595,31 @@ class Carver {
       return;
     }
     const int half = size / 2;
+    if (half == 1 && !exhaustive_) {
+      // The single points of the block, in the order of the recursion below, evaluated together.
+      std::array<int, 3> points[8];
+      int np = 0;
+      for (int dz = 0; dz < 2; ++dz) {
+        for (int dy = 0; dy < 2; ++dy) {
+          for (int dx = 0; dx < 2; ++dx) {
+            const std::array<int, 3> c = {lo[0] + dx, lo[1] + dy, lo[2] + dz};
+            if (c[0] >= l_.dims[0] || c[1] >= l_.dims[1] || c[2] >= l_.dims[2]) continue;
+            points[np++] = c;
+          }
+        }
+      }
+      double values[8];
+      FieldBatch(views_, l_, tolerance_, min_views_, inside_value(), points, np, values);
+      out->tested[level + 1] += np;
+      for (int p = 0; p < np; ++p) out->samples.push_back({points[p], values[p]});
+      return;
+    }
     for (int dz = 0; dz < 2; ++dz) {
       for (int dy = 0; dy < 2; ++dy) {
         for (int dx = 0; dx < 2; ++dx) {
           const std::array<int, 3> c = {lo[0] + dx * half, lo[1] + dy * half, lo[2] + dz * half};
           if (c[0] >= l_.dims[0] || c[1] >= l_.dims[1] || c[2] >= l_.dims[2]) continue;
-          Carve(c, half, level + 1, out);
+          Carve(c, half, level + 1, out, inherit_ ? verdicts : nullptr);
         }
       }
     }
@@ -460,6 +630,8 @@ class Carver {
   const Lattice& l_;
   int tolerance_;
   int min_views_;
+  bool exhaustive_;  // single points one at a time (VisualHullOptions::exhaustive_evaluation)
+  bool inherit_;     // blocks take their parents' certain verdicts (see Carve)
 };
 
 int Log2(int n) {
@@ -478,9 +650,9 @@ struct CarveOutput {
 // Carves the lattice, one coarsest block per task; the outputs are merged in block order, so
 // the result does not depend on the threads.
 CarveOutput CarveAll(const std::vector<View>& views, const Lattice& lattice, int tolerance,
-                     int min_views, int block) {
+                     int min_views, int block, bool exhaustive, bool inherit) {
   const int levels = Log2(block) + 1;
-  const Carver carver(views, lattice, tolerance, min_views);
+  const Carver carver(views, lattice, tolerance, min_views, exhaustive, inherit);
   std::array<int, 3> nb;
   for (int a = 0; a < 3; ++a) nb[a] = (lattice.dims[a] + block - 1) / block;
   const int num_blocks = nb[0] * nb[1] * nb[2];
@@ -936,7 +1108,7 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
 
   auto t = Clock::now();
   MOCAP_ASSIGN_OR_RETURN(std::vector<View> views, MakeViews(cameras, masks));
-  SetLattice(lattice, &views);
+  SetLattice(lattice, !options.exhaustive_evaluation, &views);
   int tolerance = options.tolerance;
   int min_views = options.min_views;
   result.timings.distance_transforms = Seconds(t);
@@ -944,9 +1116,13 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
   // Carving; a tolerant carving may then find the views that disagree with the rest, drop them
   // and carve again strictly with the others.
   t = Clock::now();
+  // The outliers are estimated from the blocks and points of the carving, so that carving splits
+  // its blocks as the reference does.
+  const bool find_outliers = options.reject_outlier_views && options.tolerance > 0;
   CarveOutput carved =
-      CarveAll(views, lattice, options.tolerance, min_views, options.top_block_cells);
-  if (options.reject_outlier_views && options.tolerance > 0 && carved.occupied > 0) {
+      CarveAll(views, lattice, options.tolerance, min_views, options.top_block_cells,
+               options.exhaustive_evaluation, !options.exhaustive_evaluation && !find_outliers);
+  if (find_outliers && carved.occupied > 0) {
     const std::vector<int> outliers = OutlierViews(views, lattice, carved, options.tolerance);
     if (!outliers.empty()) {
       std::vector<View> kept;
@@ -961,7 +1137,8 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
       const int dropped = static_cast<int>(outliers.size());
       tolerance = options.tolerance - dropped;
       min_views = std::max(0, options.min_views - dropped);
-      CarveOutput again = CarveAll(views, lattice, tolerance, min_views, options.top_block_cells);
+      CarveOutput again = CarveAll(views, lattice, tolerance, min_views, options.top_block_cells,
+                                   options.exhaustive_evaluation, !options.exhaustive_evaluation);
       for (size_t l = 0; l < again.tested.size(); ++l) again.tested[l] += carved.tested[l];
       carved = std::move(again);
     }
@@ -1061,29 +1238,70 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
       }
     }
   }
-  std::vector<std::array<int, 3>> cubes;
-  for (const auto& layer : layer_cubes) cubes.insert(cubes.end(), layer.begin(), layer.end());
-  layer_cubes.clear();
-  std::vector<size_t> missing;
-  constexpr uint8_t kQueued = 4;
-  for (const std::array<int, 3>& q : cubes) {
-    for (int c = 0; c < 8; ++c) {
-      const size_t at = grid.Index(q[0] + (c & 1), q[1] + ((c >> 1) & 1), q[2] + (c >> 2));
-      if (grid_state[at] & (HullGrid::kKnown | kQueued)) continue;
-      grid_state[at] |= kQueued;
-      missing.push_back(at);
+  constexpr uint8_t kQueued = 4;  // in a batch, the field not yet there
+  if (!options.exhaustive_evaluation) {
+    // The cubes of layer k have their corners on the point layers k and k + 1, so the even
+    // layers' cubes, and then the odd ones', touch disjoint points: each pass fills the field
+    // where it is missing on every thread, with no list and no race.
+    for (int parity = 0; parity < 2; ++parity) {
+#pragma omp parallel for schedule(dynamic)
+      for (int k = parity; k < gz - 1; k += 2) {
+        // The missing corners in batches, in the order the cubes meet them.
+        std::array<int, 3> points[kFieldBatch];
+        size_t where[kFieldBatch];
+        double values[kFieldBatch];
+        int np = 0;
+        auto flush = [&] {
+          FieldBatch(views, lattice, tolerance, min_views, kIn, points, np, values);
+          for (int p = 0; p < np; ++p) {
+            grid_value[where[p]] = values[p];
+            grid_state[where[p]] =
+                static_cast<uint8_t>((grid_state[where[p]] & ~kQueued) | HullGrid::kKnown);
+          }
+          np = 0;
+        };
+        for (const std::array<int, 3>& q : layer_cubes[k]) {
+          for (int c = 0; c < 8; ++c) {
+            const int i = q[0] + (c & 1), j = q[1] + ((c >> 1) & 1), kk = q[2] + (c >> 2);
+            const size_t at = grid.Index(i, j, kk);
+            if (grid_state[at] & (HullGrid::kKnown | kQueued)) continue;
+            grid_state[at] |= kQueued;
+            points[np] = {grid.lo[0] + i, grid.lo[1] + j, grid.lo[2] + kk};
+            where[np] = at;
+            if (++np == kFieldBatch) flush();
+          }
+        }
+        if (np > 0) flush();
+      }
     }
   }
-  const int64_t num_missing = static_cast<int64_t>(missing.size());
-
+  size_t num_cubes = 0;
+  for (const auto& layer : layer_cubes) num_cubes += layer.size();
+  std::vector<std::array<int, 3>> cubes;
+  cubes.reserve(num_cubes);
+  for (const auto& layer : layer_cubes) cubes.insert(cubes.end(), layer.begin(), layer.end());
+  layer_cubes.clear();
+  if (options.exhaustive_evaluation) {
+    // One list of the missing corners, then the field there in parallel.
+    std::vector<size_t> missing;
+    for (const std::array<int, 3>& q : cubes) {
+      for (int c = 0; c < 8; ++c) {
+        const size_t at = grid.Index(q[0] + (c & 1), q[1] + ((c >> 1) & 1), q[2] + (c >> 2));
+        if (grid_state[at] & (HullGrid::kKnown | kQueued)) continue;
+        grid_state[at] |= kQueued;
+        missing.push_back(at);
+      }
+    }
+    const int64_t num_missing = static_cast<int64_t>(missing.size());
 #pragma omp parallel for schedule(static)
-  for (int64_t m = 0; m < num_missing; ++m) {
-    const size_t at = missing[m];
-    const int i = static_cast<int>(at % gx), j = static_cast<int>((at / gx) % gy),
-              k = static_cast<int>(at / (static_cast<size_t>(gx) * gy));
-    grid_value[at] = FieldAt(views, lattice, tolerance, min_views, kIn, grid.lo[0] + i,
-                             grid.lo[1] + j, grid.lo[2] + k);
-    grid_state[at] = static_cast<uint8_t>((grid_state[at] & ~kQueued) | HullGrid::kKnown);
+    for (int64_t m = 0; m < num_missing; ++m) {
+      const size_t at = missing[m];
+      const int i = static_cast<int>(at % gx), j = static_cast<int>((at / gx) % gy),
+                k = static_cast<int>(at / (static_cast<size_t>(gx) * gy));
+      grid_value[at] = FieldAt(views, lattice, tolerance, min_views, kIn, grid.lo[0] + i,
+                               grid.lo[1] + j, grid.lo[2] + k);
+      grid_state[at] = static_cast<uint8_t>((grid_state[at] & ~kQueued) | HullGrid::kKnown);
+    }
   }
   SampleLattice sample_lattice;
   sample_lattice.origin = grid.origin;
@@ -1140,7 +1358,7 @@ Result<DenseCarveResult> DenseCarve(const std::vector<Camera>& cameras,
   MOCAP_ASSIGN_OR_RETURN(const Lattice l, MakeLattice(cameras, options));
   // The same per-view preparation as the hierarchy (only the foreground flags are read here).
   MOCAP_ASSIGN_OR_RETURN(std::vector<View> views, MakeViews(cameras, masks));
-  SetLattice(l, &views);
+  SetLattice(l, false, &views);
   DenseCarveResult r;
   r.dims = l.dims;
   const int64_t plane = static_cast<int64_t>(l.dims[0]) * l.dims[1];

@@ -90,6 +90,11 @@ struct VisualHullOptions {
   // (16 cm blocks at 5 mm).
   int top_block_cells = 32;
   HullSurfaceOptions surface;  // surface extraction and clean-up
+  // Evaluate the field at every single lattice point of the carving in every view and the
+  // surface's remaining corners one after another, instead of stopping at the view that carves
+  // a point and deferring its field to the surface; the same result, slower. Default off; the
+  // reference for the fast path's tests.
+  bool exhaustive_evaluation = false;
 
   Status Validate() const;
 };

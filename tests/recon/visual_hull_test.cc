@@ -420,6 +420,74 @@ TEST(VisualHull, ToleranceOneSurvivesAViewWithAnErasedLimb) {
       *std::min_element(clean_iou.begin(), clean_iou.end()));
 }
 
+// The fast evaluation (batched views, verdicts inherited from the parent block, the surface's
+// missing corners filled layer by layer) against the reference that evaluates every point on its
+// own: the same occupied points and bit for bit the same mesh. No tolerance: the results are
+// deterministic computations of the same values in the same rounding, so any difference at all
+// is a fault.
+void ExpectSameAsReference(const std::vector<Camera>& cameras, const std::vector<cv::Mat>& masks,
+                           VisualHullOptions o, const char* what) {
+  SCOPED_TRACE(what);
+  o.exhaustive_evaluation = true;
+  auto reference = ComputeVisualHull(cameras, masks, o);
+  ASSERT_TRUE(reference.ok()) << reference.status().ToString();
+  o.exhaustive_evaluation = false;
+  auto fast = ComputeVisualHull(cameras, masks, o);
+  ASSERT_TRUE(fast.ok()) << fast.status().ToString();
+  ASSERT_GT(reference->mesh.num_faces(), 0);
+  EXPECT_EQ(fast->occupied_cells, reference->occupied_cells);
+  EXPECT_EQ(fast->dims, reference->dims);
+  EXPECT_EQ(fast->rejected_views, reference->rejected_views);
+  ASSERT_EQ(fast->components.size(), reference->components.size());
+  for (size_t c = 0; c < fast->components.size(); ++c) {
+    EXPECT_EQ(fast->components[c].cells, reference->components[c].cells);
+    EXPECT_EQ(fast->components[c].views_agreeing, reference->components[c].views_agreeing);
+    EXPECT_EQ(fast->components[c].kept, reference->components[c].kept);
+  }
+  ASSERT_EQ(fast->mesh.num_vertices(), reference->mesh.num_vertices());
+  ASSERT_EQ(fast->mesh.num_faces(), reference->mesh.num_faces());
+  // Exact comparison of the coordinates (== on doubles) and of the faces' indices.
+  EXPECT_TRUE((fast->mesh.V.array() == reference->mesh.V.array()).all());
+  EXPECT_TRUE((fast->mesh.F.array() == reference->mesh.F.array()).all());
+  EXPECT_EQ(fast->volume, reference->volume);
+}
+
+TEST(VisualHull, FastEvaluationGivesTheReferenceResult) {
+  const Scene& s = GetScene();
+  ASSERT_EQ(s.masks.size(), 8u);
+  ExpectSameAsReference(s.cameras, s.masks, TestOptions(), "strict, 16-cell blocks");
+
+  VisualHullOptions small_blocks = TestOptions();
+  small_blocks.top_block_cells = 4;
+  small_blocks.voxel_size = 0.013;  // the lattice ends inside the last blocks
+  ExpectSameAsReference(s.cameras, s.masks, small_blocks, "strict, 4-cell blocks, 1.3 cm");
+
+  VisualHullOptions voting = TestOptions();
+  voting.tolerance = 1;
+  voting.min_views = 6;
+  voting.reject_outlier_views = false;
+  ExpectSameAsReference(s.cameras, s.masks, voting, "tolerance 1, min_views 6");
+
+  // A view with its legs erased: the tolerant carving drops it as an outlier and carves again.
+  std::vector<cv::Mat> corrupted = s.masks;
+  corrupted[0] = s.masks[0].clone();
+  const cv::Rect box = cv::boundingRect(corrupted[0]);
+  ASSERT_GT(box.height, 50);
+  const int cut = box.y + static_cast<int>(0.6 * box.height);
+  corrupted[0](cv::Rect(0, cut, corrupted[0].cols, corrupted[0].rows - cut)).setTo(0);
+  VisualHullOptions outliers = TestOptions();
+  outliers.tolerance = 1;
+  ExpectSameAsReference(s.cameras, corrupted, outliers, "tolerance 1, an outlier view");
+
+  // Distorted cameras take the general projection, not the lattice's affine terms.
+  std::vector<Camera> distorted = s.cameras;
+  for (size_t c = 0; c < distorted.size(); c += 2) distorted[c].dist(0) = 0.02;
+  ExpectSameAsReference(distorted, s.masks, TestOptions(), "half of the views distorted");
+
+  // Frame after frame on the same thread (the kept storage): a second call gives the same.
+  ExpectSameAsReference(s.cameras, s.masks, TestOptions(), "strict, again");
+}
+
 TEST(VisualHull, EmptyMasksGiveAnEmptyHull) {
   const Scene& s = GetScene();
   ASSERT_EQ(s.masks.size(), 8u);

@@ -149,12 +149,9 @@ void BM_SilhouettesAndHull(benchmark::State& state) {
 }
 BENCHMARK(BM_SilhouettesAndHull)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-// Arg: 1 = the surface remeshed to 1 cm edges (collapse + isotropic remeshing), 0 = the
-// marching-tetrahedra surface as extracted (the default).
-void BM_VisualHull(benchmark::State& state) {
+// The hierarchical hull on exact masks with options `o`, its phases as counters.
+void RunVisualHull(benchmark::State& state, const VisualHullOptions& o) {
   const Scene& s = GetScene();
-  VisualHullOptions o = BenchmarkOptions();
-  o.surface.target_edge_length = state.range(0) == 0 ? 0.0 : 0.01;
   HullTimings sum;
   double tested = 0, occupied = 0, faces = 0;
   std::vector<double> per_level;
@@ -203,10 +200,18 @@ void BM_VisualHull(benchmark::State& state) {
   state.counters["faces"] = faces / n;
   state.counters["total_ms"] = sum.total * ms;
   state.counters["page_faults"] = (PageFaults() - faults0) / n;
-  if (state.range(0) == 0) {
+  if (o.surface.target_edge_length == 0 && !o.exhaustive_evaluation) {
     hull_seconds = sum.total / n;
     carve_seconds = sum.carve / n;
   }
+}
+
+// Arg: 1 = the surface remeshed to 1 cm edges (collapse + isotropic remeshing), 0 = the
+// marching-tetrahedra surface as extracted (the default).
+void BM_VisualHull(benchmark::State& state) {
+  VisualHullOptions o = BenchmarkOptions();
+  o.surface.target_edge_length = state.range(0) == 0 ? 0.0 : 0.01;
+  RunVisualHull(state, o);
 }
 BENCHMARK(BM_VisualHull)
     ->Arg(0)
@@ -214,6 +219,16 @@ BENCHMARK(BM_VisualHull)
     ->ArgName("remesh")
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+
+// The same hull (no remeshing) by the reference evaluation: every point on its own in every
+// view, each block's views asked afresh (VisualHullOptions::exhaustive_evaluation); the same
+// result, for the speed-up of the fast evaluation in the same run.
+void BM_VisualHullReference(benchmark::State& state) {
+  VisualHullOptions o = BenchmarkOptions();
+  o.exhaustive_evaluation = true;
+  RunVisualHull(state, o);
+}
+BENCHMARK(BM_VisualHullReference)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // Every lattice point of the same volume tested in every view (17.6 million points).
 void BM_DenseCarve(benchmark::State& state) {
