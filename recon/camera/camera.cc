@@ -174,4 +174,9 @@ Status Camera::Validate() const {
   return Status::Ok();
 }
 
+std::string CameraLabel(const std::vector<Camera>& cameras, size_t index) {
+  const std::string& name = cameras[index].name;
+  return name.empty() ? "camera #" + std::to_string(index) : "camera " + name;
+}
+
 }  // namespace mocap

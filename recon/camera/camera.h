@@ -12,6 +12,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -80,5 +81,8 @@ struct Camera {
   // positive focal lengths, K's last row (0, 0, 1), R orthonormal with det +1 within 1e-6.
   Status Validate() const;
 };
+
+// How messages name camera `index` of a rig: "camera 03", or "camera #2" when it has no name.
+std::string CameraLabel(const std::vector<Camera>& cameras, size_t index);
 
 }  // namespace mocap

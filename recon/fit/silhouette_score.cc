@@ -156,10 +156,6 @@ double Bilinear(const cv::Mat& img, double x, double y, double* excess) {
          fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
 }
 
-std::string ViewName(const std::vector<Camera>& cameras, size_t v) {
-  return cameras[v].name.empty() ? "camera #" + std::to_string(v) : "camera " + cameras[v].name;
-}
-
 }  // namespace
 
 Status SilhouetteTargetOptions::Validate() const {
@@ -242,14 +238,14 @@ Result<SilhouetteTarget> SilhouetteTarget::Create(const std::vector<Camera>& cam
   for (size_t v = 0; v < cameras.size(); ++v) {
     MOCAP_RETURN_IF_ERROR(cameras[v].Validate());
     const cv::Mat& m = masks[v];
-    if (m.empty()) return InvalidArgument(ViewName(cameras, v) + ": the mask is empty");
+    if (m.empty()) return InvalidArgument(CameraLabel(cameras, v) + ": the mask is empty");
     if (m.type() != CV_8UC1) {
-      return InvalidArgument(ViewName(cameras, v) + ": mask type " + cv::typeToString(m.type()) +
+      return InvalidArgument(CameraLabel(cameras, v) + ": mask type " + cv::typeToString(m.type()) +
                              " is not CV_8UC1 (8-bit, one channel)");
     }
     if (m.cols != cameras[v].width || m.rows != cameras[v].height) {
-      return InvalidArgument(ViewName(cameras, v) + ": mask size " + std::to_string(m.cols) + "x" +
-                             std::to_string(m.rows) + " does not match the calibration's " +
+      return InvalidArgument(CameraLabel(cameras, v) + ": mask size " + std::to_string(m.cols) +
+                             "x" + std::to_string(m.rows) + " does not match the calibration's " +
                              std::to_string(cameras[v].width) + "x" +
                              std::to_string(cameras[v].height));
     }
@@ -282,7 +278,7 @@ Result<SilhouetteTarget> SilhouetteTarget::Create(const std::vector<Camera>& cam
         view.boundary.push_back(contour[i].cast<double>());
       }
     } catch (const cv::Exception& e) {
-      errors[v] = ViewName(cameras, v) + ": " + e.what();
+      errors[v] = CameraLabel(cameras, v) + ": " + e.what();
     }
   }
   for (const std::string& e : errors) {

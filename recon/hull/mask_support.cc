@@ -8,21 +8,10 @@
 
 namespace mocap {
 
-namespace {
-
-std::string ViewName(const std::vector<Camera>& cameras, size_t v) {
-  return cameras[v].name.empty() ? "camera #" + std::to_string(v) : "camera " + cameras[v].name;
-}
-
-}  // namespace
-
 Status MaskSupportOptions::Validate() const {
   if (min_vertices < 1) {
     return InvalidArgument("mask support: min_vertices = " + std::to_string(min_vertices) +
                            " must be >= 1");
-  }
-  if (!(min_share >= 0 && min_share <= 1)) {
-    return InvalidArgument("mask support: min_share must be in [0, 1]");
   }
   return Status::Ok();
 }
@@ -39,13 +28,13 @@ Result<MaskSupportResult> KeepHullSupportedParts(const std::vector<Camera>& came
   for (size_t v = 0; v < cameras.size(); ++v) {
     const cv::Mat& m = masks[v];
     if (m.type() != CV_8UC1) {
-      return InvalidArgument("mask support: " + ViewName(cameras, v) + ": mask type " +
+      return InvalidArgument("mask support: " + CameraLabel(cameras, v) + ": mask type " +
                              cv::typeToString(m.type()) + " is not CV_8UC1");
     }
     if (m.cols != cameras[v].width || m.rows != cameras[v].height) {
       return InvalidArgument(
-          "mask support: " + ViewName(cameras, v) + ": mask size " + std::to_string(m.cols) + "x" +
-          std::to_string(m.rows) + " does not match the calibration's " +
+          "mask support: " + CameraLabel(cameras, v) + ": mask size " + std::to_string(m.cols) +
+          "x" + std::to_string(m.rows) + " does not match the calibration's " +
           std::to_string(cameras[v].width) + "x" + std::to_string(cameras[v].height));
     }
   }
@@ -72,7 +61,6 @@ Result<MaskSupportResult> KeepHullSupportedParts(const std::vector<Camera>& came
       cv::Mat labels;
       const int parts = cv::connectedComponents(m(box), labels, 8, CV_32S) - 1;
       std::vector<int> support(parts + 1, 0);
-      int projected = 0;
       for (int i = 0; i < hull.num_vertices(); ++i) {
         Eigen::Vector2d px;
         if (!cameras[v].Project(hull.V.row(i).transpose(), &px)) continue;
@@ -80,13 +68,10 @@ Result<MaskSupportResult> KeepHullSupportedParts(const std::vector<Camera>& came
         const int y = static_cast<int>(std::lround(px.y())) - box.y;
         if (x < 0 || y < 0 || x >= box.width || y >= box.height) continue;
         ++support[labels.at<int>(y, x)];
-        ++projected;
       }
       std::vector<uint8_t> keep(parts + 1, 0);
       for (int p = 1; p <= parts; ++p) {
-        keep[p] =
-            support[p] >= options.min_vertices ||
-            (options.min_share > 0 && projected > 0 && support[p] >= options.min_share * projected);
+        keep[p] = support[p] >= options.min_vertices;
         if (!keep[p]) ++out.parts_dropped[v];
       }
       if (out.parts_dropped[v] == 0) {
@@ -109,7 +94,7 @@ Result<MaskSupportResult> KeepHullSupportedParts(const std::vector<Camera>& came
       out.pixels_dropped[v] = dropped;
       out.masks[v] = kept;
     } catch (const cv::Exception& e) {
-      errors[v] = ViewName(cameras, v) + ": " + e.what();
+      errors[v] = CameraLabel(cameras, v) + ": " + e.what();
     }
   }
   for (const std::string& e : errors) {

@@ -17,9 +17,6 @@ namespace mocap {
 struct MaskSupportOptions {
   // A mask part is kept when at least this many hull vertices project into it, >= 1; default 3.
   int min_vertices = 3;
-  // ... or when it holds at least this share of the view's projected hull vertices, in [0, 1];
-  // default 0: the count alone decides.
-  double min_share = 0.0;
 
   Status Validate() const;  // names the field at fault
 };

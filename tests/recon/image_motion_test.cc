@@ -1,4 +1,5 @@
 #include "recon/track/image_motion.h"
+#include "tests/support/random_pose.h"
 
 #include <gtest/gtest.h>
 
@@ -26,39 +27,11 @@
 namespace mocap {
 namespace {
 
+using testing::AddDof;
 using testing::ExpectError;
 
-void AddDof(const Skeleton& sk, Eigen::VectorXd* q, const std::string& name, double delta) {
-  const std::vector<std::string> names = sk.DofNames();
-  for (size_t d = 0; d < names.size(); ++d) {
-    if (names[d] == name) {
-      (*q)[d] += delta;
-      return;
-    }
-  }
-  ADD_FAILURE() << "no dof " << name;
-}
-
 // The previous frame's pose: walking and reaching, turned 25 degrees, inside the limits.
-Eigen::VectorXd PreviousPose(const Skeleton& sk) {
-  Eigen::VectorXd q = Eigen::VectorXd::Zero(sk.num_dofs());
-  AddDof(sk, &q, "pelvis.tx", 0.05);
-  AddDof(sk, &q, "pelvis.ty", -0.04);
-  AddDof(sk, &q, "pelvis.yaw", Deg(25));
-  AddDof(sk, &q, "spine.flexion", Deg(8));
-  AddDof(sk, &q, "chest.twist", Deg(10));
-  AddDof(sk, &q, "neck.flexion", Deg(10));
-  AddDof(sk, &q, "left_shoulder.abduction", Deg(25));
-  AddDof(sk, &q, "left_shoulder.flexion", Deg(35));
-  AddDof(sk, &q, "left_elbow.flexion", Deg(50));
-  AddDof(sk, &q, "right_shoulder.flexion", Deg(-20));
-  AddDof(sk, &q, "right_elbow.flexion", Deg(30));
-  AddDof(sk, &q, "left_hip.flexion", Deg(25));
-  AddDof(sk, &q, "left_knee.flexion", Deg(40));
-  AddDof(sk, &q, "right_hip.flexion", Deg(-10));
-  AddDof(sk, &q, "right_knee.flexion", Deg(10));
-  return q;
-}
+Eigen::VectorXd PreviousPose(const Skeleton& sk) { return testing::WalkingReachingPose(sk); }
 
 // The motion to the next frame, times `scale`: at scale 1 the body moves 3.7 mm and turns 0.3
 // degrees, the limbs by 0.5 to 0.8 degrees: surface motion of 5.5 mm (median, 0.8 px in these

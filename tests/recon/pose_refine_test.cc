@@ -1,4 +1,5 @@
 #include "recon/fit/pose_refine.h"
+#include "tests/support/random_pose.h"
 
 #include <gtest/gtest.h>
 
@@ -41,37 +42,8 @@ struct Scene {
   bool ok = false;
 };
 
-void SetDof(const Skeleton& sk, Eigen::VectorXd* q, const std::string& name, double value) {
-  const std::vector<std::string> names = sk.DofNames();
-  for (size_t d = 0; d < names.size(); ++d) {
-    if (names[d] == name) {
-      (*q)[d] = value;
-      return;
-    }
-  }
-  ADD_FAILURE() << "no dof " << name;
-}
-
 // A walking-and-reaching pose, turned 25 degrees, well inside the joint limits.
-Eigen::VectorXd TruthPose(const Skeleton& sk) {
-  Eigen::VectorXd q = Eigen::VectorXd::Zero(sk.num_dofs());
-  SetDof(sk, &q, "pelvis.tx", 0.05);
-  SetDof(sk, &q, "pelvis.ty", -0.04);
-  SetDof(sk, &q, "pelvis.yaw", Deg(25));
-  SetDof(sk, &q, "spine.flexion", Deg(8));
-  SetDof(sk, &q, "chest.twist", Deg(10));
-  SetDof(sk, &q, "neck.flexion", Deg(10));
-  SetDof(sk, &q, "left_shoulder.abduction", Deg(25));
-  SetDof(sk, &q, "left_shoulder.flexion", Deg(35));
-  SetDof(sk, &q, "left_elbow.flexion", Deg(50));
-  SetDof(sk, &q, "right_shoulder.flexion", Deg(-20));
-  SetDof(sk, &q, "right_elbow.flexion", Deg(30));
-  SetDof(sk, &q, "left_hip.flexion", Deg(25));
-  SetDof(sk, &q, "left_knee.flexion", Deg(40));
-  SetDof(sk, &q, "right_hip.flexion", Deg(-10));
-  SetDof(sk, &q, "right_knee.flexion", Deg(10));
-  return q;
-}
+Eigen::VectorXd TruthPose(const Skeleton& sk) { return testing::WalkingReachingPose(sk); }
 
 Status BuildData(const std::vector<Camera>& cameras, const TriMesh& posed, Scene* s) {
   s->masks.clear();
