@@ -36,6 +36,7 @@ mocap_add_library(mocap_recon
     # track/: frame-to-frame tracking with floor contacts, key frames and recovery
     track/track_stage.cc
     track/image_motion.cc
+    track/drift_correction.cc
     # pipeline/: the stages in order, as the command line and the service run them
     pipeline/pipeline.cc
     # export/: the motion outputs of a result folder, written whole or not at all

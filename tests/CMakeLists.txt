@@ -49,6 +49,7 @@ mocap_add_test(recon_fit_stage_test SOURCES recon/fit_stage_test.cc DEPS mocap_r
 mocap_add_test(recon_mask_support_test SOURCES recon/mask_support_test.cc DEPS mocap_recon)
 mocap_add_test(recon_track_stage_test SOURCES recon/track_stage_test.cc DEPS mocap_recon nlohmann_json::nlohmann_json)
 mocap_add_test(recon_image_motion_test SOURCES recon/image_motion_test.cc DEPS mocap_recon)
+mocap_add_test(recon_drift_correction_test SOURCES recon/drift_correction_test.cc DEPS mocap_recon)
 mocap_add_test(recon_motion_export_test SOURCES recon/motion_export_test.cc
   DEPS mocap_recon TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json)
 mocap_add_test(recon_eval_test SOURCES recon/eval_test.cc DEPS mocap_recon nlohmann_json::nlohmann_json)

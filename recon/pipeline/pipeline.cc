@@ -64,6 +64,7 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
     frames.push_back({{"index", f.frame},
                       {"valid", f.valid},
                       {"key_frame", f.key_frame},
+                      {"drift_window", f.drift_window},
                       {"q", std::vector<double>(f.q.data(), f.q.data() + f.q.size())},
                       {"view_iou", f.view_iou},
                       {"mean_iou", f.mean_iou},

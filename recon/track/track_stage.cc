@@ -16,6 +16,7 @@
 #include "recon/hull/mask_support.h"
 #include "recon/raycast/ray_caster.h"
 #include "recon/silhouette/frame_masks.h"
+#include "recon/track/drift_correction.h"
 
 namespace mocap {
 namespace {
@@ -177,6 +178,7 @@ Status TrackStageOptions::Validate() const {
   MOCAP_RETURN_IF_ERROR(silhouettes.Validate().WithContext("track"));
   MOCAP_RETURN_IF_ERROR(refine.Validate().WithContext("track: refine"));
   MOCAP_RETURN_IF_ERROR(init.Validate().WithContext("track: init"));
+  MOCAP_RETURN_IF_ERROR(drift.Validate().WithContext("track"));
   VisualHullOptions h = hull;
   return h.Validate().WithContext("track: hull");
 }
@@ -310,7 +312,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   };
 
   report.frames.resize(n);
-  // The floor anchors each frame was solved with, for re-solving it after a drift correction.
+  // The floor anchors each frame was solved with, held by a drift correction.
   std::vector<std::vector<PointAnchor>> frame_anchors(n);
   int last_key = -1;          // position of the last key frame
   bool need_init = true;      // no pose to track from
@@ -508,35 +510,26 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       const bool replace = !tracked || (s.mean_iou < options.rekey_iou && cs.cost < s.cost) ||
                            cs.cost < s.cost - options.key_frame_margin;
       if (replace) {
-        // Drift: spread the difference between the key-frame pose and the tracked one over the
-        // valid frames since the last key frame, growing linearly from 0 after it to the whole
-        // difference here, so that no frame jumps.
+        // Drift: the difference between the key-frame pose and the tracked one, spread over the
+        // valid frames since the last key frame by a windowed batch solve
+        // (recon/track/drift_correction.h): smoothly, from nothing after the last key frame to
+        // the whole difference here, with each frame's floor anchors held, so that no frame
+        // jumps and planted feet stay where they were.
         if (tracked && last_key >= 0 && k - last_key > 1) {
-          const Eigen::VectorXd delta = PoseDifference(sk, candidate, q);
+          std::vector<int> at;
+          std::vector<DriftWindowFrame> window;
           for (int i = last_key + 1; i < k; ++i) {
             if (!report.frames[i].valid) continue;
-            const double t = static_cast<double>(i - last_key) / (k - last_key);
-            Eigen::VectorXd corrected = sk.Clamp(report.frames[i].q + t * delta);
-            // A frame with feet on the floor is solved again from its corrected pose, with its
-            // anchors and a firm temporal term towards that pose: the correction moves the
-            // body, and the legs give so that the planted feet stay where they were.
-            if (!frame_anchors[i].empty()) {
-              PoseFitData held_data;
-              held_data.anchors = frame_anchors[i];
-              held_data.temporal_reference = &corrected;
-              PoseRefineOptions held_options = refine;
-              held_options.outer_iterations = 1;
-              held_options.prior_weight = 0;
-              held_options.temporal_weight = 1.0;
-              auto held_fit = refiner->Refine(corrected, held_data, held_options);
-              if (!held_fit.ok()) {
-                return held_fit.status().WithContext("track: frame " +
-                                                     std::to_string(report.frames[i].frame));
-              }
-              corrected = held_fit->q;
-            }
-            report.frames[i].q = corrected;
+            at.push_back(i);
+            window.push_back({report.frames[i].q, frame_anchors[i]});
           }
+          auto corrected = CorrectDrift(body, window, PoseDifference(sk, candidate, q), floor_n,
+                                        frame_anchors[last_key], options.drift);
+          if (!corrected.ok()) {
+            return corrected.status().WithContext("track: key frame " + std::to_string(fr.frame));
+          }
+          for (size_t w = 0; w < at.size(); ++w) report.frames[at[w]].q = corrected->q[w];
+          fr.drift_window = static_cast<int>(at.size());
         }
         q = candidate;
         s = cs;

@@ -13,8 +13,9 @@
 // Drift (§4.3): every key_frame_interval frames, and at a frame whose agreement fell below
 // `rekey_iou`, the pose is re-fitted from scratch; where the key-frame pose is clearly better
 // than the tracked one (key_frame_margin), the difference is spread over the frames since the last
-// key frame by a windowed batch solve (a smooth correction, no jump), and tracking continues from
-// the key frame.
+// key frame by a windowed batch solve that keeps their feet on the floor
+// (recon/track/drift_correction.h: a smooth correction, no jump), and tracking continues from the
+// key frame.
 #pragma once
 
 #include <filesystem>
@@ -31,6 +32,7 @@
 #include "recon/hull/visual_hull.h"
 #include "recon/progress.h"
 #include "recon/silhouette/silhouette_stage.h"
+#include "recon/track/drift_correction.h"
 #include "recon/track/image_motion.h"
 
 namespace mocap {
@@ -74,6 +76,7 @@ struct TrackStageOptions {
   // scoring (recon/hull/mask_support.h); default on.
   bool consistent_masks = true;
   ImageMotionOptions image_motion_options;  // its samples
+  DriftCorrectionOptions drift;             // the windowed batch solve of a drift correction
   int threads = 0;                          // worker threads, 0 = all cores, default 0
   // When set, each frame's hull is written there as NNNNNN.ply (whole files only); default none.
   std::filesystem::path write_hulls_to;
@@ -83,9 +86,12 @@ struct TrackStageOptions {
 };
 
 struct TrackFrameReport {
-  int frame = 0;                 // capture frame number
-  bool valid = true;             // tracked with agreement (mean IoU >= lost_iou)
-  bool key_frame = false;        // re-fitted from scratch
+  int frame = 0;           // capture frame number
+  bool valid = true;       // tracked with agreement (mean IoU >= lost_iou)
+  bool key_frame = false;  // re-fitted from scratch
+  // At a key frame whose pose replaced the tracked one: the frames since the last key frame its
+  // correction was spread over (0 otherwise).
+  int drift_window = 0;
   Eigen::VectorXd q;             // the pose (body skeleton layout)
   std::vector<double> view_iou;  // silhouette agreement per camera
   double mean_iou = 0;           // over the cameras

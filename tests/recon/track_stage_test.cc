@@ -182,7 +182,9 @@ TEST(TrackStageTest, FarFromDefaultTemplateSubject) {
 // The MakeHuman body (another mesh and rig than the template's) walking CMU clip 12_03 from
 // `first_frame`: a real walk, whose feet rest on the floor (the procedural walk's feet slide, so
 // contacts are rare there). `target`: a MakeHuman shape target applied, or none.
-MotionAccuracy TrackMakeHuman(const std::string& name, const std::string& target, int first_frame) {
+MotionAccuracy TrackMakeHuman(const std::string& name, const std::string& target, int first_frame,
+                              const TrackStageOptions& to = {},
+                              TrackStageReport* report = nullptr) {
   MotionAccuracy acc;
   const fs::path bvh = SharedDataFile("bvh/cmu/12_03.bvh");
   const fs::path mh = SharedDataFile("makehuman/base.obj");
@@ -200,9 +202,10 @@ MotionAccuracy TrackMakeHuman(const std::string& name, const std::string& target
   auto synth = WriteSyntheticCapture(so);
   EXPECT_TRUE(synth.ok()) << synth.status().ToString();
   if (!synth.ok()) return acc;
-  const Tracked t = FitAndTrack(so.out_dir);
+  const Tracked t = FitAndTrack(so.out_dir, {}, to);
   EXPECT_EQ(t.track.frames.size(), 40u);
   if (t.track.frames.size() != 40u) return acc;
+  if (report != nullptr) *report = t.track;
   return Measure(so.out_dir, t.fit.body, t.track);
 }
 
@@ -220,6 +223,40 @@ TEST(TrackStageTest, MakeHumanWalkingHoldsFeetStill) {
   EXPECT_LE(acc.worst_valid_joint, 0.150);  // measured 120 mm: the rigs' offsets, plus error
   EXPECT_GE(acc.contact_frames, 10);
   EXPECT_LE(acc.slide_max, 0.010);
+}
+
+// Drift corrections through contacts: key frames every 10 frames, whose poses replace the
+// tracked ones whenever their silhouette cost is lower at all, so that corrections are spread
+// over windows in which feet are held (recon/track/drift_correction.h).
+TEST(TrackStageTest, DriftCorrectionsKeepHeldFeetStill) {
+  MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
+  MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
+  TrackStageOptions to;
+  to.key_frame_interval = 10;
+  to.key_frame_margin = 0;
+  TrackStageReport report;
+  const MotionAccuracy acc = TrackMakeHuman("track_stage_test_makehuman_drift", "", 0, to, &report);
+  int corrected = 0, through_contacts = 0;
+  for (const TrackFrameReport& f : report.frames) {
+    if (f.drift_window == 0) continue;
+    ++corrected;
+    bool held = false;
+    for (int i = 0; i < static_cast<int>(report.frames.size()); ++i) {
+      if (report.frames[i].frame < f.frame && report.frames[i].frame >= f.frame - f.drift_window &&
+          !report.frames[i].contacts.empty()) {
+        held = true;
+      }
+    }
+    through_contacts += held ? 1 : 0;
+  }
+  std::printf("drift corrections: %d, %d of them over frames with feet held\n", corrected,
+              through_contacts);
+  ASSERT_GE(through_contacts, 1) << "no correction was spread over held feet: nothing tested";
+  // Measured 0.1 mm of sliding (the ramp with each held frame re-solved on its own, which the
+  // batch solve replaced, gave 5.0 mm) and 12.9 mm offset-free (13.6 mm).
+  EXPECT_LE(acc.slide_max, 0.002);
+  EXPECT_LE(acc.offset_free, 0.015);
+  EXPECT_GE(acc.valid_share, 0.98);
 }
 
 // The same body with one of MakeHuman's shape targets (young, average muscle, minimum weight: a

@@ -1,0 +1,81 @@
+// Drift removal at key frames (Yamamoto's survey, §4.3) by a windowed batch solve.
+//
+// Tracking accumulates error. When a key frame's pose, re-fitted from scratch, replaces the
+// tracked one, the difference delta = q_key (-) q_tracked must be spread over the frames tracked
+// since the previous key frame, so that no frame jumps, and so that feet planted on the floor in
+// those frames neither slide nor leave the floor. The frames of the window are solved together,
+// for corrections c_i of their tracked poses q_i (i = 1..m), with c_0 = 0 at the previous key
+// frame (its pose stays) and c_{m+1} = delta at the new one:
+//
+//   E(c) = sum_{i=0..m} |c_{i+1} - c_i|^2_S                         the correction is smooth
+//        + w sum_i sum_{floor anchors a of i} (n_a . p_a(q_i + c_i) - d_a)^2     on the floor
+//        + w sum_i sum_{other anchors a of i and i+1} (n_a . (p_a(q_{i+1} + c_{i+1})
+//                                                      - p_a(q_i + c_i)))^2     no sliding
+//
+// An anchor (model/pose_refine.h) whose normal is the floor's holds a foot point at the floor's
+// height, which drift does not change. The others (the two directions along the floor) held the
+// point where its contact began; that place drifted with the tracking, so the correction moves
+// it with the body, and only asks the point not to move between consecutive frames of the
+// contact (the same anchor in both). In the first frame of the window, an anchor the previous
+// key frame also had keeps its place, as that frame's pose does not change.
+//
+// S weighs each dof by the share of the body its joint moves (the skinning weight of its subtree:
+// 1 for the root, about 0.02 for an ankle), so that a held foot is kept flat by the ankle rather
+// than by tilting the body over it; angles in radians and translations in metres weigh alike.
+// Without anchors the minimum is the linear ramp c_i = i / (m + 1) delta, whatever S.
+// With them the legs of a frame with planted feet give where the ramp would slide the foot, and
+// the difference spreads smoothly to the neighbouring frames instead of jumping where a contact
+// begins and ends. The residuals are linearised with the skinned vertices' Jacobians
+// (model/skinning.h) and the whole window is solved as one sparse block-tridiagonal system, by
+// Levenberg-Marquardt; poses are kept within the joint limits.
+#pragma once
+
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "model/body_model.h"
+#include "model/status.h"
+#include "recon/fit/pose_refine.h"
+
+namespace mocap {
+
+// One tracked frame between two key frames.
+struct DriftWindowFrame {
+  Eigen::VectorXd q;                 // the tracked pose (body skeleton layout)
+  std::vector<PointAnchor> anchors;  // the floor anchors it was solved with (may be empty)
+};
+
+struct DriftCorrectionOptions {
+  // Weight of the anchor residuals (per m^2 each) against the smoothness (per rad^2 or m^2 of a
+  // step), > 0; default 1e5: a held point 1 mm off costs as much as a step of 0.3 rad.
+  double anchor_weight = 1e5;
+  int iterations = 8;  // Levenberg-Marquardt iterations (re-linearised), >= 1; default 8
+  // Stop when no correction changed by more than this in an iteration (rad or m); 1e-6.
+  double tolerance = 1e-6;
+
+  Status Validate() const;
+};
+
+struct DriftCorrectionResult {
+  std::vector<Eigen::VectorXd> q;  // the corrected poses, one per window frame
+  // At the result (m): the largest |n . p - d| of a floor anchor (or of a place kept from the
+  // previous key frame), and the largest slide of a held point between consecutive frames.
+  double max_anchor_residual = 0;
+  double max_slide = 0;
+  int iterations = 0;  // Levenberg-Marquardt iterations taken
+};
+
+// Corrects the `window` frames' poses, the key frame after them to be moved by
+// `end_correction` (size skeleton.num_dofs(): the pose difference, root angles wrapped).
+// `floor_normal` is the floor's unit normal; `previous_anchors` those the key frame before the
+// window was solved with (may be empty). Errors name the frame and field at fault: a pose's
+// size or values, an anchor's vertex or normal, the correction's size, the floor normal.
+Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
+                                           const std::vector<DriftWindowFrame>& window,
+                                           const Eigen::VectorXd& end_correction,
+                                           const Eigen::Vector3d& floor_normal,
+                                           const std::vector<PointAnchor>& previous_anchors = {},
+                                           const DriftCorrectionOptions& options = {});
+
+}  // namespace mocap
