@@ -1541,7 +1541,7 @@ Result<PoseRefineResult> PoseRefiner::Refine(const Eigen::VectorXd& q0, const Po
       break;
     }
   }
-  MOCAP_RETURN_IF_ERROR(find());
+  if (options.final_search) MOCAP_RETURN_IF_ERROR(find());
   result.final_residuals = impl_->Summarise(corr, q, data, options);
   result.q = q;
   result.initial_cost = result.initial_residuals.cost;

@@ -139,6 +139,11 @@ struct PoseRefineOptions {
   int hull_vertex_stride = 32;
   // Stop when no joint moved more than this in a pass (m), default 5e-4.
   double convergence_tolerance = 5e-4;
+  // Find the correspondences once more at the result, so that its residuals (final_residuals,
+  // final_cost and the rms figures) are measured as at any pose; default true. False spares that
+  // search (one of outer_iterations + 1) for callers that only need the pose: the figures are
+  // then those of the last pass's correspondences at the result. The pose is the same either way.
+  bool final_search = true;
   // Per dof: true = held at its initial value. Empty (default) = none; else one per dof.
   std::vector<bool> fixed_dofs;
   // Threads of the correspondence searches, 0 = all cores, default 0. The solver itself runs on
@@ -181,7 +186,7 @@ struct TermLinearisation {
 struct PoseRefineResult {
   Eigen::VectorXd q;             // the refined pose (skeleton layout), within the joint limits
   double initial_cost = 0;       // E at q0 (clamped into the limits), correspondences found there
-  double final_cost = 0;         // E at q, correspondences found at q
+  double final_cost = 0;         // E at q, correspondences found at q (see final_search)
   double model_to_hull_rms = 0;  // at q (m)
   double hull_to_model_rms = 0;  // at q (m)
   double silhouette_rms = 0;     // at q: distances of contour vertices from the rays (m)

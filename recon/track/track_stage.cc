@@ -140,6 +140,9 @@ TrackStageOptions::TrackStageOptions() {
   refine.solver_iterations = 8;
   refine.temporal_weight = 2e-4;
   refine.threads = 0;
+  // The residuals reported per frame are those of the last pass's correspondences at the
+  // result: a correspondence search less per solve (about 13 ms a frame), the same poses.
+  refine.final_search = false;
   init.headings = 12;
 }
 

@@ -269,6 +269,46 @@ TEST(RefinePose, TrackingStepIsFastAndAccurate) {
   }
 }
 
+// Without the final correspondence search: the same pose, one search less, and residual figures
+// from the last pass's correspondences at the result, close to those found there.
+TEST(RefinePose, WithoutTheFinalSearchGivesTheSamePose) {
+  const Scene& s = GetScene();
+  ASSERT_TRUE(s.ok);
+  const PoseFitData data = SceneData(s);
+  auto refiner = PoseRefiner::Create(s.body);
+  ASSERT_TRUE(refiner.ok()) << refiner.status().ToString();
+  const Eigen::VectorXd q0 =
+      s.body.skeleton.Clamp(s.truth + (Perturb(s.body.skeleton, s.truth, 7) - s.truth) / 3.0);
+  PoseRefineOptions o;
+  o.outer_iterations = 2;
+  o.threads = 1;
+  auto full = (*refiner)->Refine(q0, data, o);
+  o.final_search = false;
+  auto spared = (*refiner)->Refine(q0, data, o);
+  ASSERT_TRUE(full.ok()) << full.status().ToString();
+  ASSERT_TRUE(spared.ok()) << spared.status().ToString();
+  EXPECT_EQ(spared->q, full->q);
+  EXPECT_EQ(spared->iterations, full->iterations);
+  std::printf(
+      "final search: correspondences %.1f ms with it, %.1f ms without; model-to-hull rms %.2f / "
+      "%.2f mm, silhouette rms %.2f / %.2f mm\n",
+      1e3 * full->correspondence_seconds, 1e3 * spared->correspondence_seconds,
+      1e3 * full->model_to_hull_rms, 1e3 * spared->model_to_hull_rms, 1e3 * full->silhouette_rms,
+      1e3 * spared->silhouette_rms);
+  // Two searches instead of three (the correspondence times are those of the searches).
+  EXPECT_LT(spared->correspondence_seconds, 0.9 * full->correspondence_seconds);
+  EXPECT_GT(spared->final_residuals.model_to_hull_pairs, 0);
+  EXPECT_GT(spared->final_residuals.silhouette_pairs, 0);
+  // The last pass's pairs, found before its step, at the result: a little above the figures of
+  // pairs found there (measured 30-35% above after this step of 2 cm), never below half.
+  for (const auto& [a, b] : {std::pair{spared->model_to_hull_rms, full->model_to_hull_rms},
+                             std::pair{spared->hull_to_model_rms, full->hull_to_model_rms},
+                             std::pair{spared->silhouette_rms, full->silhouette_rms}}) {
+    EXPECT_GT(a, 0.5 * b);
+    EXPECT_LT(a, 1.6 * b);
+  }
+}
+
 // Each data term alone, from the same perturbed pose, lowers its own residual: the final RMS
 // (correspondences found at the final pose) is below 60% of the initial one, and the joints get
 // closer to the truth. 60% is loose on purpose: a single term with its gaps (the hull's

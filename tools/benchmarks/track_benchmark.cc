@@ -6,7 +6,8 @@
 // solve, contacts, scoring), hull_ms, masks_ms (these overlap: the next frame is prepared while
 // one is solved), wall_ms (elapsed), key_frame_ms (the key frames' share of it); frames_per_s of
 // tracking with masks and hulls, from the elapsed time;
-// peak_rss_mb (the process's peak resident memory); and valid. Targets: tracking <= 20 ms a
+// drift_corrections (key frames whose pose replaced the tracked one); peak_rss_mb (the
+// process's peak resident memory); and valid. Targets: tracking <= 20 ms a
 // frame, >= 10 frames a second in all, <= 1 GB, cost linear in frames.
 // Run: build/bin/track_benchmark [--benchmark_filter=...]; the captures are rendered into
 // $TMPDIR (or /tmp)/mocap_track_benchmark_N once and reused.
@@ -89,7 +90,9 @@ void BM_TrackClip(benchmark::State& state) {
   // solver's data, prediction, solve, contacts, scoring) overlap, as the next frame is prepared
   // while one is solved; wall_ms is the elapsed time per frame, and frames_per_s its inverse.
   double track = 0, hull = 0, masks = 0, wall = 0, key = 0;
+  int drift_corrections = 0;
   for (size_t k = 1; k < last.frames.size(); ++k) {
+    drift_corrections += last.frames[k].drift_window > 0 ? 1 : 0;
     track += last.frames[k].seconds_track;
     hull += last.frames[k].seconds_hull;
     masks += last.frames[k].seconds_masks;
@@ -105,6 +108,8 @@ void BM_TrackClip(benchmark::State& state) {
   state.counters["key_frame_ms"] = 1000 * key / n;
   state.counters["frames_per_s"] = n / std::max(1e-9, wall);
   state.counters["key_frames"] = last.key_frames;
+  // Key frames whose pose replaced the tracked one, the correction spread by the batch solve.
+  state.counters["drift_corrections"] = drift_corrections;
   state.counters["valid"] = static_cast<double>(last.valid_frames) / last.frames.size();
   state.counters["peak_rss_mb"] = PeakRssMb();
 }
