@@ -34,11 +34,12 @@ struct Level {
   Camera camera;
   int scale = 1;  // full-res pixels per pixel of this level
   cv::Mat mask;   // CV_8UC1, 0 / 255
-  // CV_32FC1 over `dist_box`: distance to the nearest contour pixel. At full resolution the box
+  // CV_32FC1 over `dist_box`: distance to the nearest contour pixel, computed the first time a
+  // contour distance is asked for (an overlap-only score needs none). At full resolution the box
   // is the foreground's box with a margin (kContourMargin), where the model's outline lies for
   // any pose near the observed one; a pixel outside it reads `dist_full`, the whole image's
   // transform, computed the first time one is asked for. Both hold the exact distances.
-  cv::Mat dist_contour;
+  std::shared_ptr<LazyDistance> dist_contour;
   cv::Rect dist_box;
   std::shared_ptr<LazyDistance> dist_full;
   std::vector<Eigen::Vector2i> contour;  // every contour pixel (x, y), raster order
@@ -126,9 +127,17 @@ Level MakeLevel(const Camera& camera, const cv::Mat& mask01, int scale) {
                  L.fg_box.width + 2 * kContourMargin, L.fg_box.height + 2 * kContourMargin) &
         image;
   }
-  L.dist_contour = ContourDistances(L.contour, mask01.size(), L.dist_box);
+  L.dist_contour = std::make_shared<LazyDistance>();
   L.dist_full = std::make_shared<LazyDistance>();
   return L;
+}
+
+// The contour distances over the level's dist_box (computed on first use).
+const cv::Mat& ContourDistancesInBox(const Level& L) {
+  std::call_once(L.dist_contour->once, [&L] {
+    L.dist_contour->map = ContourDistances(L.contour, L.mask.size(), L.dist_box);
+  });
+  return L.dist_contour->map;
 }
 
 // Distance from full pixel (x, y) of the level to the nearest contour pixel.
@@ -773,18 +782,33 @@ void SquaredDistanceTransform(int w, int h, ScratchData* s) {
   }
 }
 
-// Compares the rendered model mask `m` (zero outside `box`) with the level's mask.
+// Compares the rendered model mask `m` (zero outside `box`) with the level's mask; without
+// `contour_distance` (null), the overlap only.
 void CompareLevel(const Level& L, const cv::Rect& box, double diagonal, const cv::Mat& m,
                   ScratchData* s, double* iou, double* contour_distance) {
   const cv::Rect all = box | L.fg_box;
   long inter = 0, uni = 0;
+  if (contour_distance == nullptr) {
+    for (int y = all.y; y < all.y + all.height; ++y) {
+      const uint8_t* mr = m.ptr<uint8_t>(y);
+      const uint8_t* tr = L.mask.ptr<uint8_t>(y);
+      for (int x = all.x; x < all.x + all.width; ++x) {
+        const bool a = mr[x] != 0, b = tr[x] != 0;
+        inter += a && b;
+        uni += a || b;
+      }
+    }
+    *iou = uni == 0 ? 1.0 : static_cast<double>(inter) / static_cast<double>(uni);
+    return;
+  }
+  const cv::Mat& dist = ContourDistancesInBox(L);
   double to_observed = 0;  // sum over model contour pixels of the distance to the observed one
   s->model_contour.clear();
   for (int y = all.y; y < all.y + all.height; ++y) {
     const uint8_t* mr = m.ptr<uint8_t>(y);
     const uint8_t* tr = L.mask.ptr<uint8_t>(y);
     const bool row_in = y >= L.dist_box.y && y < L.dist_box.y + L.dist_box.height;
-    const float* dr = row_in ? L.dist_contour.ptr<float>(y - L.dist_box.y) : nullptr;
+    const float* dr = row_in ? dist.ptr<float>(y - L.dist_box.y) : nullptr;
     for (int x = all.x; x < all.x + all.width; ++x) {
       const bool a = mr[x] != 0, b = tr[x] != 0;
       inter += a && b;
@@ -822,14 +846,16 @@ void CompareLevel(const Level& L, const cv::Rect& box, double diagonal, const cv
 
 }  // namespace
 
-SilhouetteScore ScoreMesh(const SilhouetteTarget& target, const TriMesh& posed_mesh,
-                          ScoreResolution resolution, SilhouetteScratch* scratch) {
+namespace {
+
+SilhouetteScore Score(const SilhouetteTarget& target, const TriMesh& posed_mesh,
+                      ScoreResolution resolution, bool contours, SilhouetteScratch* scratch) {
   const SilhouetteTarget::Impl& t = TargetImpl(target);
   ScratchData* s = &ScratchImpl(scratch);
   const int n = target.num_views();
   SilhouetteScore score;
   score.view_iou.resize(n);
-  score.view_contour_distance.resize(n);
+  if (contours) score.view_contour_distance.resize(n);
   const bool usable = MeshIsUsable(posed_mesh);
   const bool have_caster =
       usable && t.options.renderer == ModelMaskRenderer::kEmbree && PrepareCaster(posed_mesh, s);
@@ -840,20 +866,34 @@ SilhouetteScore ScoreMesh(const SilhouetteTarget& target, const TriMesh& posed_m
     cv::Mat& m = ModelBuffer(L, resolution, s);
     const cv::Rect box =
         usable ? RenderLevel(L, posed_mesh, t.options, have_caster, s, &m) : cv::Rect();
-    CompareLevel(L, box, view.diagonal, m, s, &score.view_iou[v], &score.view_contour_distance[v]);
+    CompareLevel(L, box, view.diagonal, m, s, &score.view_iou[v],
+                 contours ? &score.view_contour_distance[v] : nullptr);
     if (!box.empty()) m(box).setTo(cv::Scalar(0));
   }
   double iou_sum = 0, distance_sum = 0;
   score.min_iou = n > 0 ? 1.0 : 0.0;
   for (int v = 0; v < n; ++v) {
     iou_sum += score.view_iou[v];
-    distance_sum += score.view_contour_distance[v];
+    if (contours) distance_sum += score.view_contour_distance[v];
     score.min_iou = std::min(score.min_iou, score.view_iou[v]);
   }
   score.mean_iou = n > 0 ? iou_sum / n : 0.0;
   score.mean_contour_distance = n > 0 ? distance_sum / n : 0.0;
   score.cost = (1.0 - score.mean_iou) + t.options.contour_weight * score.mean_contour_distance;
   return score;
+}
+
+}  // namespace
+
+SilhouetteScore ScoreMesh(const SilhouetteTarget& target, const TriMesh& posed_mesh,
+                          ScoreResolution resolution, SilhouetteScratch* scratch) {
+  return Score(target, posed_mesh, resolution, true, scratch);
+}
+
+SilhouetteScore ScoreMeshOverlap(const SilhouetteTarget& target, const TriMesh& posed_mesh,
+                                 ScoreResolution resolution) {
+  thread_local SilhouetteScratch scratch;
+  return Score(target, posed_mesh, resolution, false, &scratch);
 }
 
 SilhouetteScore ScoreMesh(const SilhouetteTarget& target, const TriMesh& posed_mesh,

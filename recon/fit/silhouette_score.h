@@ -148,6 +148,13 @@ SilhouetteScore ScoreMesh(const SilhouetteTarget& target, const TriMesh& posed_m
 SilhouetteScore ScoreMesh(const SilhouetteTarget& target, const TriMesh& posed_mesh,
                           ScoreResolution resolution, SilhouetteScratch* scratch);
 
+// The overlap alone: view_iou, mean_iou and min_iou exactly as ScoreMesh gives them, no contour
+// distances (view_contour_distance empty, mean_contour_distance 0, cost = 1 - mean_iou). For
+// callers that only need the agreement: the masks' contour-distance maps, made on first use,
+// are not needed for it. Thread-safe as ScoreMesh.
+SilhouetteScore ScoreMeshOverlap(const SilhouetteTarget& target, const TriMesh& posed_mesh,
+                                 ScoreResolution resolution = ScoreResolution::kSearch);
+
 // The model mask that ScoreMesh compares in view v (0 <= v < num_views()): CV_8UC1, 0 / 255, of
 // the view's size at that resolution.
 cv::Mat RenderModelMask(const SilhouetteTarget& target, int v, const TriMesh& posed_mesh,

@@ -305,6 +305,11 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   auto score = [&](const FrameData& f, const Eigen::VectorXd& q) {
     return ScoreMesh(*f.target, body.PosedMesh(q), ScoreResolution::kFull);
   };
+  // The agreement alone (IoU), for a tracked frame that does not become a key frame: its
+  // silhouette cost, with contour distances, is needed only to compare it with a key pose.
+  auto overlap = [&](const FrameData& f, const Eigen::VectorXd& q) {
+    return ScoreMeshOverlap(*f.target, body.PosedMesh(q), ScoreResolution::kFull);
+  };
   // The global fit of one frame (recon/fit/pose_init.h).
   auto from_nothing = [&](const FrameData& f) -> Result<PoseInitResult> {
     PoseInitData data;
@@ -470,7 +475,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       fr.model_to_hull_rms = r->model_to_hull_rms;
       fr.hull_to_model_rms = r->hull_to_model_rms;
       fr.silhouette_rms = r->silhouette_rms;
-      s = score(f, q);
+      s = overlap(f, q);
       tracked = true;
     }
 
@@ -478,6 +483,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     const bool want_key =
         !tracked || it != known.end() || interval_due || s.mean_iou < options.rekey_iou;
     if (want_key) {
+      if (tracked) s = score(f, q);  // with its contour distances, to compare with the key pose
       Eigen::VectorXd candidate;
       SilhouetteScore cs;
       if (it != known.end()) {

@@ -408,6 +408,29 @@ TEST_F(BodyScoreTest, SearchAndFullResolutionAgree) {
   RecordProperty("worst_view_distance_difference_px", std::to_string(worst_distance));
 }
 
+// The overlap-only score gives ScoreMesh's IoUs exactly, with no contour distances, whether it
+// comes before the contour distances are made (a fresh target) or after.
+TEST_F(BodyScoreTest, OverlapOnlyScoreGivesTheSameIoU) {
+  for (ScoreResolution res : {ScoreResolution::kFull, ScoreResolution::kSearch}) {
+    for (const Eigen::VectorXd& q : {scene_->truth, Shifted(0.05), Yawed(-25)}) {
+      const TriMesh mesh = Posed(q);
+      const SilhouetteTarget fresh = Target();
+      const SilhouetteScore first = ScoreMeshOverlap(fresh, mesh, res);
+      const SilhouetteScore full = ScoreMesh(fresh, mesh, res);
+      const SilhouetteScore after = ScoreMeshOverlap(fresh, mesh, res);
+      ASSERT_EQ(first.view_iou.size(), 8u);
+      EXPECT_EQ(first.view_iou, full.view_iou);
+      EXPECT_EQ(after.view_iou, full.view_iou);
+      EXPECT_EQ(first.mean_iou, full.mean_iou);
+      EXPECT_EQ(first.min_iou, full.min_iou);
+      EXPECT_TRUE(first.view_contour_distance.empty());
+      EXPECT_EQ(first.mean_contour_distance, 0.0);
+      EXPECT_EQ(first.cost, 1.0 - first.mean_iou);
+      EXPECT_GT(full.mean_contour_distance, 0.0);
+    }
+  }
+}
+
 TEST_F(BodyScoreTest, RasterAndEmbreeMasksAgree) {
   SilhouetteTargetOptions raster_o, embree_o, no_cull_o;
   embree_o.renderer = ModelMaskRenderer::kEmbree;
