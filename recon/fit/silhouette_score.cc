@@ -83,21 +83,32 @@ cv::Mat DistanceToZeros(const cv::Mat& sources, float fallback) {
 
 // The search-resolution mask: a coarse pixel is foreground when at least half of its
 // scale x scale block (cut off by the image border) is.
-cv::Mat DownscaleMask(const cv::Mat& mask, int scale, int width, int height) {
-  cv::Mat out(height, width, CV_8UC1);
-  std::vector<int> count(width), total(width);
-  for (int by = 0; by < height; ++by) {
-    std::fill(count.begin(), count.end(), 0);
-    std::fill(total.begin(), total.end(), 0);
-    for (int y = by * scale; y < std::min(mask.rows, (by + 1) * scale); ++y) {
+cv::Mat DownscaleMask(const cv::Mat& mask, int scale, int width, int height, const cv::Rect& fg) {
+  // Blocks outside the foreground's box count no foreground: only the blocks over it are
+  // counted, each block's pixels without a division per pixel.
+  cv::Mat out(height, width, CV_8UC1, cv::Scalar(0));
+  if (fg.empty()) return out;
+  const int bx0 = fg.x / scale, bx1 = std::min(width - 1, (fg.x + fg.width - 1) / scale);
+  const int by0 = fg.y / scale, by1 = std::min(height - 1, (fg.y + fg.height - 1) / scale);
+  std::vector<int> count(width, 0);
+  for (int by = by0; by <= by1; ++by) {
+    std::fill(count.begin() + bx0, count.begin() + bx1 + 1, 0);
+    const int y_lo = by * scale, y_hi = std::min(mask.rows, (by + 1) * scale);
+    for (int y = std::max(y_lo, fg.y); y < std::min(y_hi, fg.y + fg.height); ++y) {
       const uint8_t* row = mask.ptr<uint8_t>(y);
-      for (int x = 0; x < mask.cols; ++x) {
-        count[x / scale] += row[x] ? 1 : 0;
-        ++total[x / scale];
+      for (int bx = bx0; bx <= bx1; ++bx) {
+        const int x_lo = std::max(bx * scale, fg.x);
+        const int x_hi = std::min((bx + 1) * scale, fg.x + fg.width);
+        int c = 0;
+        for (int x = x_lo; x < x_hi; ++x) c += row[x] ? 1 : 0;
+        count[bx] += c;
       }
     }
     uint8_t* o = out.ptr<uint8_t>(by);
-    for (int bx = 0; bx < width; ++bx) o[bx] = 2 * count[bx] >= total[bx] ? 255 : 0;
+    for (int bx = bx0; bx <= bx1; ++bx) {
+      const int total = (y_hi - y_lo) * (std::min(mask.cols, (bx + 1) * scale) - bx * scale);
+      o[bx] = 2 * count[bx] >= total ? 255 : 0;
+    }
   }
   return out;
 }
@@ -278,9 +289,10 @@ Result<SilhouetteTarget> SilhouetteTarget::Create(const std::vector<Camera>& cam
         view.search = view.full;
       } else {
         const Camera small = DownscaleCamera(cam, options.search_scale);
-        view.search =
-            MakeLevel(small, DownscaleMask(mask01, options.search_scale, small.width, small.height),
-                      options.search_scale);
+        view.search = MakeLevel(small,
+                                DownscaleMask(mask01, options.search_scale, small.width,
+                                              small.height, view.full.fg_box),
+                                options.search_scale);
       }
       const auto& contour = view.full.contour;
       for (size_t i = 0; i < contour.size(); i += options.boundary_stride) {

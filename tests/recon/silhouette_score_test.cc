@@ -189,6 +189,52 @@ TEST(SilhouetteTarget, DistancesAreExactEuclideanAndBilinear) {
   EXPECT_TRUE(none->BoundaryPixels(0).empty());
 }
 
+// The search-resolution mask, from its definition: a coarse pixel is foreground when at least
+// half of its block (cut off by the image border) is.
+cv::Mat ReferenceDownscale(const cv::Mat& mask, int scale) {
+  const int w = (mask.cols + scale - 1) / scale, h = (mask.rows + scale - 1) / scale;
+  cv::Mat out(h, w, CV_8UC1);
+  for (int by = 0; by < h; ++by) {
+    for (int bx = 0; bx < w; ++bx) {
+      int count = 0, total = 0;
+      for (int y = by * scale; y < std::min(mask.rows, (by + 1) * scale); ++y) {
+        for (int x = bx * scale; x < std::min(mask.cols, (bx + 1) * scale); ++x) {
+          count += mask.at<uint8_t>(y, x) ? 1 : 0;
+          ++total;
+        }
+      }
+      out.at<uint8_t>(by, bx) = 2 * count >= total ? 255 : 0;
+    }
+  }
+  return out;
+}
+
+TEST(SilhouetteTarget, SearchMasksFollowTheirDefinition) {
+  std::mt19937 rng(11);
+  // Sizes that are and are not multiples of the scale; blobs anywhere, at the borders too.
+  for (const auto& [w, h] : {std::pair{256, 192}, std::pair{203, 157}, std::pair{64, 61}}) {
+    for (int scale : {2, 3, 4, 5}) {
+      for (int trial = 0; trial < 4; ++trial) {
+        cv::Mat mask(h, w, CV_8UC1, cv::Scalar(0));
+        std::uniform_int_distribution<int> px(-10, w + 10), py(-10, h + 10), pr(1, 30);
+        for (int b = 0; b < 1 + trial * 3; ++b) {
+          cv::circle(mask, {px(rng), py(rng)}, pr(rng), cv::Scalar(255), cv::FILLED);
+        }
+        if (trial == 3) mask.setTo(cv::Scalar(0));  // no foreground at all
+        SilhouetteTargetOptions o;
+        o.search_scale = scale;
+        auto target = SilhouetteTarget::Create({SmallCamera("c", w, h)}, {mask}, o);
+        ASSERT_TRUE(target.ok()) << target.status().ToString();
+        const cv::Mat expected = ReferenceDownscale(mask, scale);
+        const cv::Mat& got = target->search_mask(0);
+        ASSERT_EQ(got.size(), expected.size()) << w << "x" << h << " scale " << scale;
+        EXPECT_EQ(cv::countNonZero(got != expected), 0)
+            << w << "x" << h << " scale " << scale << " trial " << trial;
+      }
+    }
+  }
+}
+
 TEST(DownscaleCamera, CoarsePixelCentresAreBlockCentres) {
   const Camera cam = SmallCamera("00", 1021, 767);
   const Camera small = DownscaleCamera(cam, 4);
