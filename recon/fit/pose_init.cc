@@ -212,6 +212,9 @@ Eigen::VectorXd SolveIk(const Skeleton& skeleton, const Eigen::VectorXd& q0,
 PoseInitOptions::PoseInitOptions() {
   brief.outer_iterations = 2;
   brief.solver_iterations = 6;
+  // A briefly refined hypothesis is judged by its silhouette score, not by its residuals: no
+  // correspondence search at its result (the same poses, one search less each).
+  brief.final_search = false;
 }
 
 Status PoseInitOptions::Validate() const {

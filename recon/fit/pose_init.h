@@ -42,7 +42,8 @@ struct PoseInitOptions {
   // Extremities: local maxima of geodesic distance from the hull's centre over this radius (m),
   // > 0; default 0.25.
   double extremity_radius = 0.25;
-  PoseRefineOptions brief;  // the brief refinement (defaults: 2 passes of 6 iterations)
+  PoseRefineOptions brief;  // the brief refinement (defaults: 2 passes of 6 iterations, no
+                            // final search: hypotheses are judged by their silhouette score)
   PoseRefineOptions full;   // the full refinement (defaults: PoseRefineOptions())
   int threads = 0;          // threads for scoring and refining hypotheses, 0 = all; default 0
 
