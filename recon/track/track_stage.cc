@@ -154,6 +154,8 @@ Status TrackStageOptions::Validate() const {
     return bad("key_frame_interval", "must be 0 (none) or >= 2");
   }
   if (!(rekey_iou >= 0 && rekey_iou <= 1)) return bad("rekey_iou", "must be in [0, 1]");
+  if (!(rekey_drop >= 0 && rekey_drop <= 1)) return bad("rekey_drop", "must be in [0, 1]");
+  if (rekey_wait < 1) return bad("rekey_wait", "must be >= 1");
   if (!(lost_iou >= 0 && lost_iou <= rekey_iou))
     return bad("lost_iou", "must be in [0, rekey_iou]");
   if (!(key_frame_margin >= 0 && std::isfinite(key_frame_margin))) {
@@ -323,6 +325,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   // The floor anchors each frame was solved with, held by a drift correction.
   std::vector<std::vector<PointAnchor>> frame_anchors(n);
   int last_key = -1;          // position of the last key frame
+  double last_key_iou = 1.0;  // the mean IoU of the pose kept there
   bool need_init = true;      // no pose to track from
   int next_init_attempt = 0;  // after a failed re-initialisation, wait before the next
   constexpr int kRetryFrames = 5;
@@ -480,8 +483,10 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     }
 
     // Key frames: a fitted pose, the interval, lost agreement, or nothing to track from.
-    const bool want_key =
-        !tracked || it != known.end() || interval_due || s.mean_iou < options.rekey_iou;
+    const bool want_key = !tracked || it != known.end() || interval_due ||
+                          (s.mean_iou < options.rekey_iou &&
+                           (last_key < 0 || s.mean_iou < last_key_iou - options.rekey_drop ||
+                            k - last_key >= options.rekey_wait));
     if (want_key) {
       if (tracked) s = score(f, q);  // with its contour distances, to compare with the key pose
       Eigen::VectorXd candidate;
@@ -547,6 +552,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
         frame_anchors[k].clear();
       }
       last_key = k;
+      last_key_iou = s.mean_iou;
     }
     fr.q = q;
     fr.view_iou = s.view_iou;

@@ -11,7 +11,8 @@
 // marked invalid and the next one re-initialises from the global fit (recon/fit/pose_init.h).
 //
 // Drift (§4.3): every key_frame_interval frames, and at a frame whose agreement fell below
-// `rekey_iou`, the pose is re-fitted from scratch; where the key-frame pose is clearly better
+// `rekey_iou` (and by `rekey_drop` below that of the last key frame, or `rekey_wait` frames after
+// it), the pose is re-fitted from scratch; where the key-frame pose is clearly better
 // than the tracked one (key_frame_margin), the difference is spread over the frames since the last
 // key frame by a windowed batch solve that keeps their feet on the floor
 // (recon/track/drift_correction.h: a smooth correction, no jump), and tracking continues from the
@@ -49,6 +50,13 @@ struct TrackStageOptions {
   int key_frame_interval = 60;
   // Mean silhouette IoU over the views below which a frame is a key frame, in [0, 1]; 0.8.
   double rekey_iou = 0.8;
+  // ... when it has also dropped by more than this below the IoU kept at the last key frame, in
+  // [0, 1], default 0.05, or when rekey_wait frames have passed since that key frame (>= 1,
+  // default 5). Agreement that the global fit itself did not better (poor masks, loose
+  // clothing: a real capture may never reach rekey_iou) re-keys every few frames, not at every
+  // frame.
+  double rekey_drop = 0.05;
+  int rekey_wait = 5;
   // A key-frame pose replaces a tracked one that still agrees (mean IoU >= rekey_iou) only when
   // its silhouette cost (fit/silhouette_score.h) is lower by more than this, >= 0; default 0.05.
   double key_frame_margin = 0.05;

@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -317,6 +318,43 @@ TEST(TrackStageTest, OneCorruptedMaskInEveryFrame) {
   EXPECT_GE(acc.valid_share, 0.98);
 }
 
+// Agreement below rekey_iou that the global fit does not better (a real capture's masks may never
+// reach it: loose clothing, a background that matches the clothes) must not re-fit every frame
+// from scratch. Here rekey_iou is set above what any pose reaches on this capture: a key frame at
+// every frame (rekey_drop 0, rekey_wait 1: what the tracker did before) against the defaults, a
+// key frame when agreement drops below the last key frame's or every rekey_wait frames.
+TEST(TrackStageTest, PoorAgreementDoesNotReKeyEveryFrame) {
+  const fs::path& dir = SharedCapture();
+  CaptureOptions co;
+  co.end_frame = 20;
+  TrackStageOptions to;
+  to.rekey_iou = 0.99;
+  const Tracked t = FitAndTrack(dir, co, to);
+  ASSERT_EQ(t.track.frames.size(), 20u);
+  TrackStageOptions every = to;
+  every.rekey_drop = 0;
+  every.rekey_wait = 1;
+  std::vector<std::pair<int, Eigen::VectorXd>> initial;
+  for (const FitFrameReport& f : t.fit.frames) initial.emplace_back(f.frame, f.q);
+  auto capture = Capture::Open(dir, co);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  auto all_keys = RunTrack(*capture, t.fit.body, initial, every);
+  ASSERT_TRUE(all_keys.ok()) << all_keys.status().ToString();
+  const MotionAccuracy acc = Measure(dir, t.fit.body, t.track);
+  const MotionAccuracy acc_all = Measure(dir, t.fit.body, *all_keys);
+  std::printf(
+      "rekey_iou 0.99: key frames %d (every frame re-keyed: %d), track %.2f s (%.2f s), MPJPE "
+      "%.1f mm (%.1f mm)\n",
+      t.track.key_frames, all_keys->key_frames, t.track.seconds, all_keys->seconds,
+      1000 * acc.mpjpe, 1000 * acc_all.mpjpe);
+  EXPECT_EQ(all_keys->key_frames, 20);
+  // The fitted frames in the range are key frames, plus one at most every rekey_wait frames.
+  EXPECT_LE(t.track.key_frames, static_cast<int>(t.fit.frames.size()) + 20 / to.rekey_wait + 1);
+  EXPECT_LT(t.track.seconds, 0.6 * all_keys->seconds);
+  EXPECT_LE(acc.mpjpe, acc_all.mpjpe + 0.003);
+  EXPECT_LE(acc.mpjpe, 0.030);
+}
+
 // The image-motion term (off by default: it did not help on the accuracy captures, README) runs
 // through the tracker: every tracked frame after the first gets pixel constraints from the
 // textured body, and the frames stay within the accuracy bound.
@@ -350,6 +388,16 @@ TEST(TrackStageTest, BadOptionsAndPosesAreClearErrors) {
   o = TrackStageOptions();
   o.key_frame_interval = 1;
   EXPECT_NE(o.Validate().message().find("key_frame_interval"), std::string::npos);
+  o = TrackStageOptions();
+  o.rekey_drop = -0.1;
+  EXPECT_NE(o.Validate().message().find("rekey_drop"), std::string::npos);
+  o = TrackStageOptions();
+  o.rekey_wait = 0;
+  EXPECT_NE(o.Validate().message().find("rekey_wait"), std::string::npos);
+  o = TrackStageOptions();
+  o.drift.iterations = 0;
+  EXPECT_NE(o.Validate().message().find("drift correction: iterations"), std::string::npos)
+      << o.Validate().message();
   const fs::path& dir = SharedCapture();
   CaptureOptions co;
   co.end_frame = 2;

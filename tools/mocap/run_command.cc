@@ -80,6 +80,14 @@ void AddRunCommand(CLI::App& app, Context& context) {
                   "mean silhouette IoU below which a frame becomes a key frame")
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
+  cmd->add_option("--rekey-drop", opts->track.rekey_drop,
+                  "... and by more than this below the IoU kept at the last key frame")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+  cmd->add_option("--rekey-wait", opts->track.rekey_wait,
+                  "... or when this many frames have passed since the last key frame")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   cmd->add_option("--lost-iou", opts->track.lost_iou,
                   "mean silhouette IoU below which a frame is marked lost")
       ->check(CLI::Range(0.0, 1.0))
