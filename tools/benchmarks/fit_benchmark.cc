@@ -31,6 +31,8 @@
 #include "recon/synth/procedural_motion.h"
 #include "recon/synth/renderer.h"
 
+#include "tools/benchmarks/benchmark_support.h"
+
 namespace mocap {
 namespace {
 
@@ -42,10 +44,7 @@ struct Scene {
   std::vector<TriMesh> meshes;         // the candidates posed
 };
 
-[[noreturn]] void Die(const Status& s) {
-  std::fprintf(stderr, "%s\n", s.ToString().c_str());
-  std::exit(1);
-}
+using bench::Die;
 
 const Scene& GetScene() {
   static const Scene scene = [] {

@@ -22,6 +22,8 @@
 #include "recon/synth/procedural_motion.h"
 #include "recon/synth/renderer.h"
 
+#include "tools/benchmarks/benchmark_support.h"
+
 namespace mocap {
 namespace {
 
@@ -32,10 +34,7 @@ struct Scene {
   std::vector<cv::Mat> plates;               // per camera: the clean background plates
 };
 
-[[noreturn]] void Die(const Status& s) {
-  std::fprintf(stderr, "%s\n", s.ToString().c_str());
-  std::exit(1);
-}
+using bench::Die;
 
 const Scene& GetScene() {
   static const Scene scene = [] {

@@ -31,6 +31,8 @@
 #include "recon/silhouette/silhouette_stage.h"
 #include "recon/synth/synth_capture.h"
 
+#include "tools/benchmarks/benchmark_support.h"
+
 namespace mocap {
 namespace {
 
@@ -40,30 +42,10 @@ using Clock = std::chrono::steady_clock;
 constexpr int kDecodedFrames = 4;  // frames held decoded for the compute-only benchmarks
 constexpr int kLearnFrames = 12;   // frames the learned background is learned from
 
-[[noreturn]] void Die(const Status& s) {
-  std::fprintf(stderr, "%s\n", s.ToString().c_str());
-  std::exit(1);
-}
+using bench::Die;
 
 // The capture of track_benchmark's 100-frame clip (same options), rendered when missing.
-fs::path CapturePath() {
-  const char* tmp = std::getenv("TMPDIR");
-  fs::path dir = fs::path(tmp ? tmp : "/tmp") / "mocap_track_benchmark_100";
-  if (fs::is_regular_file(dir / "capture.json")) return dir;
-  SynthOptions so;
-  so.out_dir = dir;
-  so.num_frames = 100;
-  so.EnableRealism();
-  so.shape.stature = 1.62;
-  so.shape.thigh_girth = 1.2;
-  so.shape.chest_girth = 1.15;
-  so.shape.upper_arm_length = 0.92;
-  so.shape.shank_length = 1.07;
-  so.write_truth_meshes = false;
-  auto summary = WriteSyntheticCapture(so);
-  if (!summary.ok()) Die(summary.status());
-  return dir;
-}
+fs::path CapturePath() { return bench::RealisticCapture(100); }
 
 const Capture& TheCapture() {
   static const Capture* capture = [] {

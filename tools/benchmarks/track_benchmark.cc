@@ -24,35 +24,16 @@
 #include "recon/synth/synth_capture.h"
 #include "recon/track/track_stage.h"
 
+#include "tools/benchmarks/benchmark_support.h"
+
 namespace mocap {
 namespace {
 
 namespace fs = std::filesystem;
 
-[[noreturn]] void Die(const Status& s) {
-  std::fprintf(stderr, "%s\n", s.ToString().c_str());
-  std::exit(1);
-}
+using bench::Die;
 
-fs::path CaptureOf(int frames) {
-  const char* tmp = std::getenv("TMPDIR");
-  const fs::path dir =
-      fs::path(tmp ? tmp : "/tmp") / ("mocap_track_benchmark_" + std::to_string(frames));
-  if (fs::is_regular_file(dir / "capture.json")) return dir;
-  SynthOptions so;
-  so.out_dir = dir;
-  so.num_frames = frames;
-  so.EnableRealism();
-  so.shape.stature = 1.62;
-  so.shape.thigh_girth = 1.2;
-  so.shape.chest_girth = 1.15;
-  so.shape.upper_arm_length = 0.92;
-  so.shape.shank_length = 1.07;
-  so.write_truth_meshes = false;
-  auto summary = WriteSyntheticCapture(so);
-  if (!summary.ok()) Die(summary.status());
-  return dir;
-}
+fs::path CaptureOf(int frames) { return bench::RealisticCapture(frames); }
 
 // The fitted body and poses of a capture, once per clip length.
 const FitStageReport& FitOf(int frames, const Capture& capture) {
