@@ -163,7 +163,10 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
       const bool floor = std::abs(an.normal.dot(floor_normal)) > 0.999;
       if (floor || (i == 0 && Has(previous_anchors, an))) {
         rows.push_back({-1, i, an.vertex, an.normal, an.offset, false});
-      } else if (i + 1 < m && Has(window[i + 1].anchors, an)) {
+      }
+      // Along the floor, the contact also links this frame to the next (the first frame's
+      // fixed place then holds the whole contact).
+      if (!floor && i + 1 < m && Has(window[i + 1].anchors, an)) {
         rows.push_back({i, i + 1, an.vertex, an.normal, 0.0, true});
         fv[i + 1].p[an.vertex];
       }

@@ -268,6 +268,36 @@ TEST(DriftCorrectionTest, PlantedFeetDoNotSlideAndNoFrameJumps) {
   }
 }
 
+// A window that begins inside a contact (the key frame before it held the foot): the contact
+// keeps the place where it began in every one of its frames, not only in the window's first.
+TEST(DriftCorrectionTest, AContactFromBeforeTheWindowKeepsItsPlaceThroughout) {
+  const Scenario s = MakeScenario(true);
+  // Window frames kContactFirst + 2 .. kWindow; the key frame before them, kContactFirst + 1,
+  // is one of the contact's.
+  const std::vector<DriftWindowFrame> window(s.window.begin() + kContactFirst + 1, s.window.end());
+  const std::vector<PointAnchor>& previous = s.window[kContactFirst].anchors;
+  auto r = CorrectDrift(s.body, window, s.end_correction, kUp, previous);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  double worst = 0;
+  int held_frames = 0;
+  for (size_t i = 0; i < window.size(); ++i) {
+    if (window[i].anchors.empty()) continue;
+    ++held_frames;
+    const Points3 V = s.body.PosedVertices(r->q[i]);
+    for (const PointAnchor& a : window[i].anchors) {
+      worst = std::max(worst, std::abs(a.normal.dot(V.row(a.vertex).transpose()) - a.offset));
+    }
+  }
+  std::printf(
+      "contact from before the window: %d held frames, held points at most %.3f mm "
+      "from their places\n",
+      held_frames, 1000 * worst);
+  EXPECT_GE(held_frames, 5);
+  EXPECT_LE(worst, 0.0005);
+  EXPECT_LE(r->max_slide, 0.0005);
+  EXPECT_LE(r->max_anchor_residual, 0.0005);
+}
+
 TEST(DriftCorrectionTest, BadInputIsAClearError) {
   Scenario s = MakeScenario(true);
   {
