@@ -198,7 +198,9 @@ class PoseCache final : public ceres::EvaluationCallback {
     x_.assign(np, std::numeric_limits<double>::quiet_NaN());
     have_jacobians_ = false;
     positions_.resize(3 * vertices_.size());
-    jacobians_.resize(3 * vertices_.size() * static_cast<size_t>(np));
+    // Zeroed once per pass: Compute() writes the columns of the dofs that move each vertex, the
+    // same ones at every pose, and the others stay zero.
+    jacobians_.assign(3 * vertices_.size() * static_cast<size_t>(np), 0.0);
   }
 
   void PrepareForEvaluation(bool evaluate_jacobians, bool new_evaluation_point) override {
@@ -249,6 +251,7 @@ class PoseCache final : public ceres::EvaluationCallback {
         const int j = model_.weights.joints(v, k);
         if (j < 0) continue;
         const double w = model_.weights.weights(v, k);
+        if (!(w > 0)) continue;  // a joint may appear in `touched` once only (see below)
         const Vec3 pj = transforms[j] * rest;
         p += w * pj;
         if (!jacobians) continue;
@@ -264,7 +267,6 @@ class PoseCache final : public ceres::EvaluationCallback {
       for (int r = 0; r < 3; ++r) positions_[3 * s + r] = p[r];
       if (!jacobians) continue;
       double* out = &jacobians_[3 * static_cast<size_t>(s) * np];
-      std::fill(out, out + 3 * np, 0.0);
       for (int j : touched) {
         const Vec3 arm = P[j] - W[j] * state.JointPosition(j);
         for (int d = sk.dof_offset(j); d < sk.dof_offset(j) + sk.dof_count(j); ++d) {
@@ -651,6 +653,22 @@ void IntersectAll(const RayCaster& caster, const std::vector<Ray>& rays, int thr
   }
 }
 
+// Occlusion of a batch of rays in packets of 16, on `threads` threads (none spawned for 1).
+void OccludedAll(const RayCaster& caster, const std::vector<Ray>& rays, int threads,
+                 std::vector<char>* occluded) {
+  occluded->assign(rays.size(), 0);
+  const int n = static_cast<int>(rays.size());
+  const int packets = (n + 15) / 16;
+#pragma omp parallel for schedule(dynamic, 16) num_threads(threads) if (threads > 1)
+  for (int p = 0; p < packets; ++p) {
+    const int first = 16 * p;
+    const int count = std::min(16, n - first);
+    bool out[16];
+    caster.OccludedPacket(rays.data() + first, count, out);
+    for (int i = 0; i < count; ++i) (*occluded)[first + i] = out[i] ? 1 : 0;
+  }
+}
+
 // Closest point within max_distance, searched first within a fifth of it: the query visits
 // every triangle whose bounds meet its sphere, and most pairs are close.
 ClosestPoint ClosestInTwoSteps(const RayCaster& caster, const Vec3& p, double max_distance) {
@@ -1023,8 +1041,8 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       rays[k].tnear = 0.0f;
       rays[k].tfar = static_cast<float>(dist - kVisibilityMargin);
     }
-    std::vector<RayHit> hits;
-    IntersectAll(*posed_caster, rays, threads, &hits);
+    std::vector<char> hidden;
+    OccludedAll(*posed_caster, rays, threads, &hidden);
 
     // Per view, a grid of the visible contour vertices' pixels, cells as large as max_d at the
     // nearest depth.
@@ -1042,7 +1060,7 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
     std::vector<Grid> grids(num_views);
     std::vector<double> min_depth(num_views, std::numeric_limits<double>::infinity());
     for (size_t k = 0; k < contour.size(); ++k) {
-      if (hits[k].hit()) continue;
+      if (hidden[k]) continue;
       const Camera& cam = *data.views[contour[k].view].camera;
       const Vec3 p = posed.V.row(contour[k].vertex).transpose();
       Eigen::Vector2d px;

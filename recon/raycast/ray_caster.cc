@@ -155,6 +155,34 @@ void RayCaster::IntersectPacket(const Ray* rays, int count, RayHit* hits) const 
   }
 }
 
+void RayCaster::OccludedPacket(const Ray* rays, int count, bool* occluded) const {
+  alignas(64) int valid[16];
+  alignas(64) RTCRay16 r;
+  for (int i = 0; i < 16; ++i) {
+    const bool active = i < count;
+    valid[i] = active ? -1 : 0;
+    const Ray& ray = rays[active ? i : 0];
+    r.org_x[i] = ray.origin.x();
+    r.org_y[i] = ray.origin.y();
+    r.org_z[i] = ray.origin.z();
+    r.dir_x[i] = ray.direction.x();
+    r.dir_y[i] = ray.direction.y();
+    r.dir_z[i] = ray.direction.z();
+    r.tnear[i] = ray.tnear;
+    r.tfar[i] = ray.tfar;
+    r.time[i] = 0.0f;
+    r.mask[i] = 0xFFFFFFFFu;
+    r.id[i] = static_cast<unsigned>(i);
+    r.flags[i] = 0;
+  }
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  rtcOccluded16(valid, impl_->scene, &context, &r);
+  // Embree sets tfar to -inf for the occluded rays.
+  for (int i = 0; i < count; ++i) occluded[i] = r.tfar[i] < 0.0f;
+}
+
 void RayCaster::Intersect(const std::vector<Ray>& rays, std::vector<RayHit>* hits) const {
   hits->resize(rays.size());
   const long n = static_cast<long>(rays.size());

@@ -57,6 +57,9 @@ class RayCaster {
   // One packet of up to 16 rays (count <= 16), for callers that run their own parallel loop.
   void IntersectPacket(const Ray* rays, int count, RayHit* hits) const;
   RayHit Intersect1(const Ray& ray) const;
+  // Whether anything lies on each ray of a packet (count <= 16) between tnear and tfar: an
+  // any-hit query, cheaper than the nearest hit.
+  void OccludedPacket(const Ray* rays, int count, bool* occluded) const;
   // True if anything lies on the ray between tnear and tfar.
   bool Occluded1(const Ray& ray) const;
 

@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "recon/raycast/ray_caster.h"
@@ -69,7 +71,9 @@ TEST(RayCaster, StaticMeshAnswersLikeADeformingOneAndCannotBeUpdated) {
     r.direction = Eigen::Vector3f(0.05f * (i % 5), 0.02f, 1.0f).normalized();
     const RayHit a = (*deforming)->Intersect1(r), b = (*fixed)->Intersect1(r);
     EXPECT_EQ(a.face, b.face) << i;
-    if (a.face >= 0) EXPECT_NEAR(a.t, b.t, 1e-6) << i;
+    if (a.face >= 0) {
+      EXPECT_NEAR(a.t, b.t, 1e-6) << i;
+    }
     hits += a.face >= 0 ? 1 : 0;
   }
   EXPECT_GE(hits, 15);  // most of the rays meet the cube
@@ -95,6 +99,88 @@ TEST(RayCaster, UpdateVerticesMovesTheSurface) {
   EXPECT_FALSE((*caster)->Occluded1(r));
   r.tfar = 2.6f;
   EXPECT_TRUE((*caster)->Occluded1(r));
+}
+
+// A height field of n x n cells over [0, 1]^2: z = amplitude sin(phase + 6 x) cos(4 y).
+TriMesh WavySheet(int n, double amplitude, double phase) {
+  TriMesh m;
+  m.V.resize((n + 1) * (n + 1), 3);
+  for (int y = 0; y <= n; ++y) {
+    for (int x = 0; x <= n; ++x) {
+      const double u = static_cast<double>(x) / n, v = static_cast<double>(y) / n;
+      m.V.row(y * (n + 1) + x) << u, v, amplitude * std::sin(phase + 6 * u) * std::cos(4 * v);
+    }
+  }
+  m.F.resize(2 * n * n, 3);
+  for (int y = 0; y < n; ++y) {
+    for (int x = 0; x < n; ++x) {
+      const int a = y * (n + 1) + x, b = a + 1, c = a + n + 1, d = c + 1;
+      m.F.row(2 * (y * n + x)) << a, b, d;
+      m.F.row(2 * (y * n + x) + 1) << a, d, c;
+    }
+  }
+  return m;
+}
+
+// After a large deformation (UpdateVertices), a deforming caster answers every query as a
+// caster built on the deformed mesh; and a packet's occlusion is exactly "a hit before tfar".
+TEST(RayCaster, UpdatedSceneAnswersLikeAFreshOneAndOcclusionAgreesWithHits) {
+  const TriMesh before = WavySheet(60, 0.05, 0.0);
+  TriMesh after = WavySheet(60, 0.3, 1.7);
+  after.V.col(0) = after.V.col(0) * 1.5 + after.V.col(1) * 0.4;  // sheared and stretched
+  auto updated = RayCaster::Create(before);
+  ASSERT_TRUE(updated.ok());
+  ASSERT_TRUE((*updated)->UpdateVertices(after.V).ok());
+  auto fresh = RayCaster::Create(after, MeshMotion::kStatic);
+  ASSERT_TRUE(fresh.ok());
+  std::mt19937 rng(3);
+  // Origins over and beside the sheet (x in [0, 1.9], y in [0, 1]), some rays too short.
+  std::uniform_real_distribution<float> x(-0.2f, 2.1f), y(-0.2f, 1.2f), slope(-0.3f, 0.3f),
+      t(0.4f, 2.0f);
+  std::vector<Ray> rays(500);
+  for (Ray& r : rays) {
+    r.origin = Eigen::Vector3f(x(rng), y(rng), 1.0f);
+    r.direction = Eigen::Vector3f(slope(rng), slope(rng), -1.0f);
+    r.tfar = t(rng);
+  }
+  std::vector<RayHit> a, b;
+  (*updated)->Intersect(rays, &a);
+  (*fresh)->Intersect(rays, &b);
+  int hits = 0, occluded = 0;
+  for (size_t i = 0; i < rays.size(); ++i) {
+    EXPECT_EQ(a[i].face, b[i].face) << i;
+    if (a[i].hit()) {
+      EXPECT_NEAR(a[i].t, b[i].t, 1e-5) << i;
+    }
+    hits += a[i].hit() ? 1 : 0;
+  }
+  EXPECT_GT(hits, 100);
+  EXPECT_LT(hits, 490);  // some rays end before the sheet or pass beside it
+  for (size_t first = 0; first < rays.size(); first += 16) {
+    const int count = static_cast<int>(std::min<size_t>(16, rays.size() - first));
+    bool out[16];
+    (*updated)->OccludedPacket(rays.data() + first, count, out);
+    for (int i = 0; i < count; ++i) {
+      EXPECT_EQ(out[i], a[first + i].hit()) << first + i;
+      occluded += out[i] ? 1 : 0;
+    }
+  }
+  EXPECT_EQ(occluded, hits);
+  // Closest points too.
+  std::uniform_real_distribution<double> c(-0.3, 2.2);
+  for (int i = 0; i < 300; ++i) {
+    const Vec3 p(c(rng), c(rng) * 0.6, 0.8 * (c(rng) - 1.0));
+    const ClosestPoint pa = (*updated)->Closest(p, 0.4), pb = (*fresh)->Closest(p, 0.4);
+    EXPECT_EQ(pa.face >= 0, pb.face >= 0) << i;
+    if (pa.face >= 0 && pb.face >= 0) {
+      EXPECT_NEAR(pa.distance, pb.distance, 1e-9) << i;
+    }
+  }
+  // A packet of fewer than 16 rays leaves the rest of the output alone.
+  bool out[16];
+  std::fill(out, out + 16, true);
+  (*fresh)->OccludedPacket(rays.data(), 3, out);
+  for (int i = 3; i < 16; ++i) EXPECT_TRUE(out[i]) << i;
 }
 
 TEST(RayCaster, ClosestPointMatchesBruteForce) {
