@@ -65,6 +65,7 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
                       {"valid", f.valid},
                       {"key_frame", f.key_frame},
                       {"drift_window", f.drift_window},
+                      {"rescued", f.rescued},
                       {"q", std::vector<double>(f.q.data(), f.q.data() + f.q.size())},
                       {"view_iou", f.view_iou},
                       {"mean_iou", f.mean_iou},

@@ -156,6 +156,7 @@ Status TrackStageOptions::Validate() const {
   if (!(rekey_iou >= 0 && rekey_iou <= 1)) return bad("rekey_iou", "must be in [0, 1]");
   if (!(rekey_drop >= 0 && rekey_drop <= 1)) return bad("rekey_drop", "must be in [0, 1]");
   if (rekey_wait < 1) return bad("rekey_wait", "must be >= 1");
+  if (rescue_passes < 0) return bad("rescue_passes", "must be >= 0");
   if (!(lost_iou >= 0 && lost_iou <= rekey_iou))
     return bad("lost_iou", "must be in [0, rekey_iou]");
   if (!(key_frame_margin >= 0 && std::isfinite(key_frame_margin))) {
@@ -324,8 +325,16 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   report.frames.resize(n);
   // The floor anchors each frame was solved with, held by a drift correction.
   std::vector<std::vector<PointAnchor>> frame_anchors(n);
-  int last_key = -1;          // position of the last key frame
-  double last_key_iou = 1.0;  // the mean IoU of the pose kept there
+  std::vector<bool> replaced(n, false);  // the frame's pose is a key frame's, not the tracked one
+  int last_key = -1;                     // position of the last key frame
+  double last_key_iou = 1.0;             // the mean IoU of the pose kept there
+  // Agreement poor enough for a key frame: below rekey_iou, and dropped since the last key frame
+  // or not bettered by it for rekey_wait frames.
+  auto poor_agreement = [&](int k, const SilhouetteScore& s) {
+    return s.mean_iou < options.rekey_iou &&
+           (last_key < 0 || s.mean_iou < last_key_iou - options.rekey_drop ||
+            k - last_key >= options.rekey_wait);
+  };
   bool need_init = true;      // no pose to track from
   int next_init_attempt = 0;  // after a failed re-initialisation, wait before the next
   constexpr int kRetryFrames = 5;
@@ -361,7 +370,10 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     Eigen::VectorXd predicted;
     if (k >= 1) {
       predicted = report.frames[k - 1].q;
-      if (k >= 2 && report.frames[k - 1].valid && report.frames[k - 2].valid) {
+      // No velocity across a pose that a key frame replaced or a rescue solve found: the step
+      // into it is the tracking's drift or a jump in the data, not motion.
+      if (k >= 2 && report.frames[k - 1].valid && report.frames[k - 2].valid && !replaced[k - 1] &&
+          !report.frames[k - 1].rescued) {
         predicted += options.prediction_damping *
                      PoseDifference(sk, report.frames[k - 1].q, report.frames[k - 2].q);
       }
@@ -475,18 +487,29 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
           frame_anchors[k] = data.anchors;
         }
       }
+      s = overlap(f, q);
+      if (options.rescue_passes > 0 && poor_agreement(k, s)) {
+        PoseRefineOptions longer = refine;
+        longer.outer_iterations = options.rescue_passes;
+        longer.solver_iterations = std::max(refine.solver_iterations, 15);
+        auto r2 = refiner->Refine(q, data, longer);
+        if (!r2.ok()) return r2.status().WithContext("track: frame " + std::to_string(fr.frame));
+        const SilhouetteScore s2 = overlap(f, r2->q);
+        if (s2.mean_iou > s.mean_iou) {
+          r = std::move(r2);
+          q = r->q;
+          s = s2;
+          fr.rescued = true;
+        }
+      }
       fr.model_to_hull_rms = r->model_to_hull_rms;
       fr.hull_to_model_rms = r->hull_to_model_rms;
       fr.silhouette_rms = r->silhouette_rms;
-      s = overlap(f, q);
       tracked = true;
     }
 
     // Key frames: a fitted pose, the interval, lost agreement, or nothing to track from.
-    const bool want_key = !tracked || it != known.end() || interval_due ||
-                          (s.mean_iou < options.rekey_iou &&
-                           (last_key < 0 || s.mean_iou < last_key_iou - options.rekey_drop ||
-                            k - last_key >= options.rekey_wait));
+    const bool want_key = !tracked || it != known.end() || interval_due || poor_agreement(k, s);
     if (want_key) {
       if (tracked) s = score(f, q);  // with its contour distances, to compare with the key pose
       Eigen::VectorXd candidate;
@@ -524,6 +547,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       const bool replace = !tracked || (s.mean_iou < options.rekey_iou && cs.cost < s.cost) ||
                            cs.cost < s.cost - options.key_frame_margin;
       if (replace) {
+        replaced[k] = true;
         // Drift: the difference between the key-frame pose and the tracked one, spread over the
         // valid frames since the last key frame by a windowed batch solve
         // (recon/track/drift_correction.h): smoothly, from nothing after the last key frame to

@@ -57,6 +57,11 @@ struct TrackStageOptions {
   // frame.
   double rekey_drop = 0.05;
   int rekey_wait = 5;
+  // A tracked frame below rekey_iou is first solved again with this many correspondence passes
+  // (the fit's count) before a key frame is considered, >= 0 (0: not); default 6. Fast limbs
+  // (a swinging leg) can be more than a frame's two passes away from the prediction, and the
+  // longer solve catches them for a fraction of a global fit's cost.
+  int rescue_passes = 6;
   // A key-frame pose replaces a tracked one that still agrees (mean IoU >= rekey_iou) only when
   // its silhouette cost (fit/silhouette_score.h) is lower by more than this, >= 0; default 0.05.
   double key_frame_margin = 0.05;
@@ -100,6 +105,9 @@ struct TrackFrameReport {
   // At a key frame whose pose replaced the tracked one: the frames since the last key frame its
   // correction was spread over (0 otherwise).
   int drift_window = 0;
+  // Its agreement was poor after the usual passes, and solving again with rescue_passes bettered
+  // it (the pose kept is that solve's).
+  bool rescued = false;
   Eigen::VectorXd q;             // the pose (body skeleton layout)
   std::vector<double> view_iou;  // silhouette agreement per camera
   double mean_iou = 0;           // over the cameras

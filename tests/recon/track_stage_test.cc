@@ -24,6 +24,7 @@
 #include "recon/capture/capture.h"
 #include "recon/fit/fit_stage.h"
 #include "recon/synth/synth_capture.h"
+#include "tests/support/random_pose.h"
 #include "tests/support/test_data.h"
 
 namespace mocap {
@@ -353,6 +354,98 @@ TEST(TrackStageTest, PoorAgreementDoesNotReKeyEveryFrame) {
   EXPECT_LT(t.track.seconds, 0.6 * all_keys->seconds);
   EXPECT_LE(acc.mpjpe, acc_all.mpjpe + 0.003);
   EXPECT_LE(acc.mpjpe, 0.030);
+}
+
+// A copy of the capture `src` whose frame i shows its frame source[i] (images, masks, truth):
+// cuts in the motion where source jumps.
+fs::path SplicedCapture(const fs::path& src, const std::string& name,
+                        const std::vector<int>& source) {
+  const fs::path dst = ScratchDir(name);
+  fs::remove_all(dst);
+  fs::create_directories(dst / "truth");
+  for (const char* f : {"intri.yml", "extri.yml", "truth/subject.json"}) {
+    fs::copy_file(src / f, dst / f);
+  }
+  fs::copy(src / "background", dst / "background", fs::copy_options::recursive);
+  fs::copy(src / "truth" / "cameras", dst / "truth" / "cameras", fs::copy_options::recursive);
+  auto read = [](const fs::path& path) {
+    std::ifstream in(path);
+    return nlohmann::json::parse(in);
+  };
+  auto write = [](const fs::path& path, const nlohmann::json& j) {
+    std::ofstream out(path);
+    out << j.dump(1);
+  };
+  nlohmann::json capture = read(src / "capture.json");
+  capture["frame_range"] = {0, static_cast<int>(source.size())};
+  write(dst / "capture.json", capture);
+  auto frame_name = [](int f) {
+    const std::string n = std::to_string(f);
+    return std::string(6 - n.size(), '0') + n;
+  };
+  for (const auto& [kind, ext] : {std::pair<std::string, std::string>{"images", ".jpg"},
+                                  std::pair<std::string, std::string>{"masks", ".png"}}) {
+    for (const auto& cam : fs::directory_iterator(src / kind)) {
+      const fs::path out = dst / kind / cam.path().filename();
+      fs::create_directories(out);
+      for (size_t i = 0; i < source.size(); ++i) {
+        fs::copy_file(cam.path() / (frame_name(source[i]) + ext),
+                      out / (frame_name(static_cast<int>(i)) + ext));
+      }
+    }
+  }
+  for (const char* file : {"joints.json", "poses.json"}) {
+    nlohmann::json j = read(src / "truth" / file);
+    nlohmann::json frames = nlohmann::json::array();
+    for (size_t i = 0; i < source.size(); ++i) {
+      for (const nlohmann::json& f : j["frames"]) {
+        if (f["index"].get<int>() != source[i]) continue;
+        nlohmann::json g = f;
+        g["index"] = static_cast<int>(i);
+        frames.push_back(g);
+      }
+    }
+    j["frames"] = frames;
+    write(dst / "truth" / file, j);
+  }
+  return dst;
+}
+
+// A cut in the motion: frames 0-5 of the capture, then its frames 22-29. The frame after the
+// cut re-finds the subject (a longer rescue solve or a key frame); no velocity is carried out of
+// that jump, so the frames after it track from a still prediction, without rescues or key frames,
+// and within the accuracy bound. (Carrying the jump's velocity into the next frame's prediction
+// throws it as far again.)
+TEST(TrackStageTest, ACutInTheMotionIsNotExtrapolated) {
+  std::vector<int> source = {0, 1, 2, 3, 4, 5};
+  for (int f = 22; f < 30; ++f) source.push_back(f);
+  const fs::path dir = SplicedCapture(SharedCapture(), "track_stage_test_cut", source);
+  const Tracked t = FitAndTrack(dir);
+  ASSERT_EQ(t.track.frames.size(), source.size());
+  const TrackFrameReport& cut = t.track.frames[6];
+  int later = 0;
+  TrackStageReport after = t.track;
+  after.frames.erase(after.frames.begin(), after.frames.begin() + 7);
+  // Key frames at the fitted frames (their poses are known) are not the tracking's doing.
+  auto fitted = [&](int frame) {
+    return std::any_of(t.fit.frames.begin(), t.fit.frames.end(),
+                       [&](const FitFrameReport& f) { return f.frame == frame; });
+  };
+  for (const TrackFrameReport& f : after.frames) {
+    later += f.rescued || (f.key_frame && !fitted(f.frame)) ? 1 : 0;
+  }
+  const MotionAccuracy acc = Measure(dir, t.fit.body, after);
+  for (const TrackFrameReport& f : t.track.frames) {
+    std::printf("  frame %d: IoU %.3f%s%s%s%s\n", f.frame, f.mean_iou, f.key_frame ? " key" : "",
+                fitted(f.frame) ? " (fitted)" : "", f.rescued ? " rescued" : "",
+                f.valid ? "" : " lost");
+  }
+  std::printf("after the cut: frames 7-13 rescued or re-keyed: %d, MPJPE %.1f mm\n", later,
+              1000 * acc.mpjpe);
+  EXPECT_TRUE(cut.rescued || cut.key_frame) << "the frame after the cut should re-find the pose";
+  EXPECT_EQ(later, 0);
+  EXPECT_LE(acc.mpjpe, 0.030);
+  EXPECT_GE(acc.valid_share, 1.0);
 }
 
 // The image-motion term (off by default: it did not help on the accuracy captures, README) runs

@@ -88,6 +88,11 @@ void AddRunCommand(CLI::App& app, Context& context) {
                   "... or when this many frames have passed since the last key frame")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
+  cmd->add_option("--rescue-passes", opts->track.rescue_passes,
+                  "a frame of poor agreement is first solved again with this many passes before "
+                  "a key frame (0: not)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_option("--lost-iou", opts->track.lost_iou,
                   "mean silhouette IoU below which a frame is marked lost")
       ->check(CLI::Range(0.0, 1.0))
