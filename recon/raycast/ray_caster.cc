@@ -116,25 +116,37 @@ Status RayCaster::UpdateVertices(const Points3& V) {
   return Status::Ok();
 }
 
-void RayCaster::IntersectPacket(const Ray* rays, int count, RayHit* hits) const {
-  alignas(64) int valid[16];
-  alignas(64) RTCRayHit16 rh;
+namespace {
+
+// Packs up to 16 rays into an Embree packet; the lanes past `count` are inactive copies of the
+// first ray.
+void PackRays(const Ray* rays, int count, int* valid, RTCRay16* r) {
   for (int i = 0; i < 16; ++i) {
     const bool active = i < count;
     valid[i] = active ? -1 : 0;
-    const Ray& r = rays[active ? i : 0];
-    rh.ray.org_x[i] = r.origin.x();
-    rh.ray.org_y[i] = r.origin.y();
-    rh.ray.org_z[i] = r.origin.z();
-    rh.ray.dir_x[i] = r.direction.x();
-    rh.ray.dir_y[i] = r.direction.y();
-    rh.ray.dir_z[i] = r.direction.z();
-    rh.ray.tnear[i] = r.tnear;
-    rh.ray.tfar[i] = r.tfar;
-    rh.ray.time[i] = 0.0f;
-    rh.ray.mask[i] = 0xFFFFFFFFu;
-    rh.ray.id[i] = static_cast<unsigned>(i);
-    rh.ray.flags[i] = 0;
+    const Ray& ray = rays[active ? i : 0];
+    r->org_x[i] = ray.origin.x();
+    r->org_y[i] = ray.origin.y();
+    r->org_z[i] = ray.origin.z();
+    r->dir_x[i] = ray.direction.x();
+    r->dir_y[i] = ray.direction.y();
+    r->dir_z[i] = ray.direction.z();
+    r->tnear[i] = ray.tnear;
+    r->tfar[i] = ray.tfar;
+    r->time[i] = 0.0f;
+    r->mask[i] = 0xFFFFFFFFu;
+    r->id[i] = static_cast<unsigned>(i);
+    r->flags[i] = 0;
+  }
+}
+
+}  // namespace
+
+void RayCaster::IntersectPacket(const Ray* rays, int count, RayHit* hits) const {
+  alignas(64) int valid[16];
+  alignas(64) RTCRayHit16 rh;
+  PackRays(rays, count, valid, &rh.ray);
+  for (int i = 0; i < 16; ++i) {
     rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
     rh.hit.primID[i] = RTC_INVALID_GEOMETRY_ID;
   }
@@ -158,23 +170,7 @@ void RayCaster::IntersectPacket(const Ray* rays, int count, RayHit* hits) const 
 void RayCaster::OccludedPacket(const Ray* rays, int count, bool* occluded) const {
   alignas(64) int valid[16];
   alignas(64) RTCRay16 r;
-  for (int i = 0; i < 16; ++i) {
-    const bool active = i < count;
-    valid[i] = active ? -1 : 0;
-    const Ray& ray = rays[active ? i : 0];
-    r.org_x[i] = ray.origin.x();
-    r.org_y[i] = ray.origin.y();
-    r.org_z[i] = ray.origin.z();
-    r.dir_x[i] = ray.direction.x();
-    r.dir_y[i] = ray.direction.y();
-    r.dir_z[i] = ray.direction.z();
-    r.tnear[i] = ray.tnear;
-    r.tfar[i] = ray.tfar;
-    r.time[i] = 0.0f;
-    r.mask[i] = 0xFFFFFFFFu;
-    r.id[i] = static_cast<unsigned>(i);
-    r.flags[i] = 0;
-  }
+  PackRays(rays, count, valid, &r);
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
