@@ -60,13 +60,17 @@ Result<std::unique_ptr<RayCaster>> RayCaster::Create(const TriMesh& mesh, MeshMo
   impl->scene = rtcNewScene(impl->device);
   impl->deforming = motion == MeshMotion::kDeforming;
   RTCGeometry geom = rtcNewGeometry(impl->device, RTC_GEOMETRY_TYPE_TRIANGLE);
+  // Embree 3 honours a geometry's REFIT quality only in a scene of LOW build quality: in a
+  // MEDIUM or HIGH scene every commit after a vertex update is a full SAH rebuild (3.6 ms for
+  // a 13k-face body, against 0.35 ms for the refit).
+  rtcSetSceneBuildQuality(impl->scene, RTC_BUILD_QUALITY_LOW);
   if (impl->deforming) {
-    rtcSetSceneBuildQuality(impl->scene, RTC_BUILD_QUALITY_MEDIUM);
     rtcSetSceneFlags(impl->scene, RTC_SCENE_FLAG_DYNAMIC);
     rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_REFIT);
   } else {
-    // Built once and queried a few thousand times (a frame's hull): the quick Morton build.
-    rtcSetSceneBuildQuality(impl->scene, RTC_BUILD_QUALITY_LOW);
+    // Built once and queried a few thousand times (a frame's hull): the quick Morton build of
+    // the geometry's own BVH too (a MEDIUM geometry in a LOW scene is still an SAH build).
+    rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_LOW);
   }
   // One float of padding at the end: Embree reads vertices with 16-byte loads.
   impl->vertices = static_cast<float*>(
@@ -281,11 +285,15 @@ bool ClosestCallback(RTCPointQueryFunctionArguments* args) {
   const Vec3 c = data->V->row((*data->F)(f, 2)).transpose();
   const Vec3 p = ClosestPointOnTriangle(data->query, a, b, c);
   const double d = (p - data->query).norm();
-  if (d < data->best.distance) {
+  // Ties (a closest point at a vertex or an edge that several faces share) go to the lowest
+  // face index, so that the answer does not depend on the order in which the BVH visits them.
+  if (d < data->best.distance || (d == data->best.distance && f < data->best.face)) {
     data->best.distance = d;
     data->best.point = p;
     data->best.face = f;
-    args->query->radius = static_cast<float>(d);
+    // Rounded up, so that faces at exactly this distance are still visited.
+    args->query->radius =
+        std::nextafter(static_cast<float>(d), std::numeric_limits<float>::infinity());
     return true;
   }
   return false;
