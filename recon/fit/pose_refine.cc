@@ -1535,6 +1535,7 @@ Result<PoseRefineResult> PoseRefiner::Refine(const Eigen::VectorXd& q0, const Po
     const auto start = std::chrono::steady_clock::now();
     Status st = impl_->Find(q, prepared, options, threads, &corr);
     result.correspondence_seconds += Seconds(start);
+    ++result.correspondence_searches;
     return st;
   };
   MOCAP_RETURN_IF_ERROR(find());

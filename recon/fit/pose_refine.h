@@ -197,6 +197,7 @@ struct PoseRefineResult {
   bool converged = false;              // a pass moved no joint by more than convergence_tolerance
   double seconds = 0;                  // wall-clock time of the call
   double correspondence_seconds = 0;   // of which finding correspondences
+  int correspondence_searches = 0;     // correspondence searches made (passes, plus the final one)
   double solver_seconds = 0;           // of which solving (Ceres)
 };
 

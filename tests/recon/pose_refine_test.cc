@@ -295,8 +295,9 @@ TEST(RefinePose, WithoutTheFinalSearchGivesTheSamePose) {
       1e3 * full->correspondence_seconds, 1e3 * spared->correspondence_seconds,
       1e3 * full->model_to_hull_rms, 1e3 * spared->model_to_hull_rms, 1e3 * full->silhouette_rms,
       1e3 * spared->silhouette_rms);
-  // Two searches instead of three (the correspondence times are those of the searches).
-  EXPECT_LT(spared->correspondence_seconds, 0.9 * full->correspondence_seconds);
+  // One search fewer: the final one, after the last pass.
+  EXPECT_EQ(full->correspondence_searches, full->iterations + 1);
+  EXPECT_EQ(spared->correspondence_searches, full->correspondence_searches - 1);
   EXPECT_GT(spared->final_residuals.model_to_hull_pairs, 0);
   EXPECT_GT(spared->final_residuals.silhouette_pairs, 0);
   // The last pass's pairs, found before its step, at the result: a little above the figures of
