@@ -22,6 +22,10 @@ Status DriftCorrectionOptions::Validate() const {
     return InvalidArgument("drift correction: iterations " + std::to_string(iterations) +
                            " must be >= 1");
   }
+  if (!(place_weight >= 0) || !std::isfinite(place_weight)) {
+    return InvalidArgument("drift correction: place_weight " + FormatNumber(place_weight) +
+                           " must be finite and >= 0");
+  }
   if (!(tolerance >= 0) || !std::isfinite(tolerance)) {
     return InvalidArgument("drift correction: tolerance " + FormatNumber(tolerance) +
                            " must be finite and >= 0");
@@ -47,7 +51,8 @@ struct Row {
   int vertex = -1;
   Eigen::Vector3d normal;
   double offset = 0;
-  bool slide = false;  // a no-slide row (else a floor-height or fixed-place row)
+  bool slide = false;  // a no-slide row (else a floor-height, fixed-place or place-prior row)
+  bool place = false;  // a place-prior row (weight options.place_weight)
 };
 
 // The positions and Jacobians of the vertices the rows use, per frame.
@@ -158,11 +163,17 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
   // sliding between consecutive frames of a contact.
   std::vector<Row> rows;
   std::vector<FrameVertices> fv(m);
+  // Along-floor anchors held at a fixed place through the chain of no-slide rows: those of a
+  // contact that began before the window, per frame.
+  std::vector<std::vector<PointAnchor>> pinned(m);
   for (int i = 0; i < m; ++i) {
     for (const PointAnchor& an : window[i].anchors) {
       const bool floor = std::abs(an.normal.dot(floor_normal)) > 0.999;
       if (floor || (i == 0 && Has(previous_anchors, an))) {
         rows.push_back({-1, i, an.vertex, an.normal, an.offset, false});
+      }
+      if (!floor && ((i == 0 && Has(previous_anchors, an)) || (i > 0 && Has(pinned[i - 1], an)))) {
+        pinned[i].push_back(an);
       }
       // Along the floor, the contact also links this frame to the next (the first frame's
       // fixed place then holds the whole contact).
@@ -174,7 +185,6 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
     }
   }
   if (m == 0 || rows.empty()) return result;
-
   auto residual = [&](const Row& row) {
     const double pb = row.normal.dot(fv[row.b].p.at(row.vertex));
     return row.a < 0 ? pb - row.offset : pb - row.normal.dot(fv[row.a].p.at(row.vertex));
@@ -184,15 +194,34 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
       if (!fv[i].p.empty()) PoseVertices(body, q[i], &fv[i]);
     }
   };
+  // A contact that began inside the window may move along the floor as a whole: the no-slide
+  // rows do not see that, and the smoothness alone hardly does (the legs of a frame move a foot
+  // cheaply), so the solve could move it anywhere along the floor. A weak prior holds each of
+  // its points near where the ramp puts it, so that the contact moves with the drift's
+  // correction at that time.
+  pose_all(result.q);
+  for (int i = 0; i < m; ++i) {
+    for (const PointAnchor& an : window[i].anchors) {
+      const bool floor = std::abs(an.normal.dot(floor_normal)) > 0.999;
+      if (floor || Has(pinned[i], an)) continue;
+      Row row{-1, i, an.vertex, an.normal, an.normal.dot(fv[i].p.at(an.vertex)), false};
+      row.place = true;
+      rows.push_back(row);
+    }
+  }
+
   const Eigen::VectorXd s = MovedShare(body);
   auto smooth_cost = [&](const std::vector<Eigen::VectorXd>& cc) {
     double e = cc[0].cwiseAbs2().dot(s) + (end_correction - cc[m - 1]).cwiseAbs2().dot(s);
     for (int i = 0; i + 1 < m; ++i) e += (cc[i + 1] - cc[i]).cwiseAbs2().dot(s);
     return e;
   };
+  auto weight = [&](const Row& row) {
+    return row.place ? options.place_weight : options.anchor_weight;
+  };
   auto anchor_cost = [&] {
     double e = 0;
-    for (const Row& row : rows) e += options.anchor_weight * residual(row) * residual(row);
+    for (const Row& row : rows) e += weight(row) * residual(row) * residual(row);
     return e;
   };
 
@@ -202,7 +231,6 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
   // one or two neighbouring frames). A step that does not lower E is refused and the damping
   // raised.
   const int N = m * n;
-  pose_all(result.q);
   double cost = smooth_cost(c) + anchor_cost();
   double lambda = 1e-3;
   for (int it = 0; it < options.iterations; ++it) {
@@ -222,7 +250,7 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
     for (const Row& row : rows) {
       const double r = residual(row);
       const Eigen::RowVectorXd gb = row.normal.transpose() * fv[row.b].J.at(row.vertex);
-      const double w = options.anchor_weight;
+      const double w = weight(row);
       grad.segment(row.b * n, n) += w * r * gb.transpose();
       block(row.b, row.b) += w * gb.transpose() * gb;
       if (row.a >= 0) {
@@ -249,11 +277,18 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
         }
       }
     }
+    // Marquardt's damping: lambda times the normal matrix's own diagonal, so that it acts on
+    // the anchor rows' scale (1e5 per m^2) as on the smoothness's (the dofs' shares).
+    Eigen::VectorXd diagonal(N);
+    for (int row = 0; row < N; ++row) diagonal[row] = 2.0 * s[row % n];
+    for (const auto& [ab, H] : blocks) {
+      if (ab.first == ab.second) diagonal.segment(ab.first * n, n) += H.diagonal();
+    }
     bool accepted = false;
     for (int attempt = 0; attempt < 10 && !accepted; ++attempt) {
       std::vector<Eigen::Triplet<double>> triplets = base;
       for (int row = 0; row < N; ++row)
-        triplets.emplace_back(row, row, (2.0 + lambda) * s[row % n]);
+        triplets.emplace_back(row, row, 2.0 * s[row % n] + lambda * diagonal[row]);
       Eigen::SparseMatrix<double> A(N, N);
       A.setFromTriplets(triplets.begin(), triplets.end());
       Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(A);
@@ -279,7 +314,7 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
         c = std::move(c_new);
         result.q = std::move(q_new);
         cost = cost_new;
-        lambda = std::max(1e-9, lambda / 4);
+        lambda = std::max(1e-9, lambda / 2);
         result.iterations = it + 1;
         if (change <= options.tolerance) it = options.iterations;  // converged
       } else {
@@ -291,7 +326,9 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
   }
   for (const Row& row : rows) {
     const double r = std::abs(residual(row));
-    if (row.slide) {
+    if (row.place) {
+      continue;
+    } else if (row.slide) {
       result.max_slide = std::max(result.max_slide, r);
     } else {
       result.max_anchor_residual = std::max(result.max_anchor_residual, r);

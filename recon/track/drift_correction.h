@@ -17,7 +17,9 @@
 // point where its contact began; that place drifted with the tracking, so the correction moves
 // it with the body, and only asks the point not to move between consecutive frames of the
 // contact (the same anchor in both). In the first frame of the window, an anchor the previous
-// key frame also had keeps its place, as that frame's pose does not change.
+// key frame also had keeps its place, as that frame's pose does not change. A contact that began
+// inside the window could then move as a whole along the floor at almost no cost; a weak prior
+// (place_weight) holds each of its points near where the ramp below would put it.
 //
 // S weighs each dof by the share of the body its joint moves (the skinning weight of its subtree:
 // 1 for the root, about 0.02 for an ankle), so that a held foot is kept flat by the ankle rather
@@ -50,7 +52,11 @@ struct DriftCorrectionOptions {
   // Weight of the anchor residuals (per m^2 each) against the smoothness (per rad^2 or m^2 of a
   // step), > 0; default 1e5: a held point 1 mm off costs as much as a step of 0.3 rad.
   double anchor_weight = 1e5;
-  int iterations = 8;  // Levenberg-Marquardt iterations (re-linearised), >= 1; default 8
+  // Weight of the place prior (per m^2 each), >= 0; default 10: each point of a contact that
+  // began inside the window is held near where the ramp puts it, 1 cm off costing as much as
+  // 0.1 mm off a held place. 0: such a contact may move anywhere along the floor.
+  double place_weight = 10.0;
+  int iterations = 20;  // Levenberg-Marquardt iterations (re-linearised), >= 1; default 20
   // Stop when no correction changed by more than this in an iteration (rad or m); 1e-6.
   double tolerance = 1e-6;
 

@@ -108,7 +108,8 @@ struct Scenario {
 // ramp is not the answer; the key frame after the window is exact. While tracking held the foot
 // (with `anchors`), it held it on the floor, at the place where its contact began in the drifted
 // tracking: the tracked contact frames hold that place, and carry those anchors.
-Scenario MakeScenario(bool anchors) {
+Scenario MakeScenario(bool anchors, int contact_first = kContactFirst,
+                      int contact_last = kContactLast) {
   Scenario s;
   auto body = MakeTemplateBody();
   EXPECT_TRUE(body.ok()) << body.status().ToString();
@@ -133,12 +134,12 @@ Scenario MakeScenario(bool anchors) {
     return Eigen::VectorXd(s.truth[i] + t * t * D);
   };
   // Where the drifted tracking began the contact, on the (true) floor.
-  Points3 tracked_place = foot_at(tracked(kContactFirst));
+  Points3 tracked_place = foot_at(tracked(contact_first));
   tracked_place.col(2) = truth_place.col(2);
   for (int i = 1; i <= kWindow; ++i) {
     DriftWindowFrame f;
     f.q = tracked(i);
-    if (anchors && i >= kContactFirst && i <= kContactLast) {
+    if (anchors && i >= contact_first && i <= contact_last) {
       f.anchors = FootAnchors(s.foot, tracked_place);
       f.q = Hold(**refiner, f.q, f.anchors);
     }
@@ -296,6 +297,55 @@ TEST(DriftCorrectionTest, AContactFromBeforeTheWindowKeepsItsPlaceThroughout) {
   EXPECT_LE(worst, 0.0005);
   EXPECT_LE(r->max_slide, 0.0005);
   EXPECT_LE(r->max_anchor_residual, 0.0005);
+}
+
+// Tracking holds a contact softly: its held poses leave the foot a few millimetres off the
+// place its anchors name, differently in each frame. The correction removes that sliding, and
+// moves the contact along the floor no more than the drift's correction moves the foot (the
+// ramp's share at those frames): the anchors along the floor only link consecutive frames, so
+// nothing else says where a contact that began inside the window should be.
+TEST(DriftCorrectionTest, ASoftlyHeldContactMovesWithTheCorrectionOnly) {
+  constexpr int kFirst = 1, kLast = 13;  // from the window's first frame
+  Scenario s = MakeScenario(true, kFirst, kLast);
+  const Skeleton& sk = s.body.skeleton;
+  // The held frames' poses moved off their places: a few millimetres of the pelvis along the
+  // floor and of the ankle, alternating, as a soft contact term leaves them.
+  for (int i = kFirst; i <= kLast; ++i) {
+    const double sign = i % 2 == 0 ? 1.0 : -1.0;
+    AddDof(sk, &s.window[i - 1].q, "pelvis.tx", 0.004 * sign);
+    AddDof(sk, &s.window[i - 1].q, "left_ankle.dorsiflexion", Deg(1.5) * sign);
+  }
+  auto r = CorrectDrift(s.body, s.window, s.end_correction, kUp);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  // Along the floor, per held point: how far the result moved it from its tracked position,
+  // and how far the ramp moves it.
+  double worst_move = 0, worst_ramp = 0, worst_slide = 0;
+  for (int i = kFirst; i <= kLast; ++i) {
+    const DriftWindowFrame& f = s.window[i - 1];
+    const Eigen::VectorXd ramp =
+        sk.Clamp(f.q + static_cast<double>(i) / (kWindow + 1) * s.end_correction);
+    const Points3 tracked = s.body.PosedVertices(f.q), ramped = s.body.PosedVertices(ramp),
+                  corrected = s.body.PosedVertices(r->q[i - 1]);
+    for (int v : s.foot) {
+      const Eigen::Vector2d moved = (corrected.row(v) - tracked.row(v)).head<2>().transpose();
+      const Eigen::Vector2d by_ramp = (ramped.row(v) - tracked.row(v)).head<2>().transpose();
+      worst_move = std::max(worst_move, moved.norm());
+      worst_ramp = std::max(worst_ramp, by_ramp.norm());
+    }
+    if (i > kFirst) {
+      const Points3 before = s.body.PosedVertices(r->q[i - 2]);
+      for (int v : s.foot)
+        worst_slide = std::max(worst_slide, (corrected.row(v) - before.row(v)).norm());
+    }
+  }
+  std::printf(
+      "softly held contact: held points moved %.1f mm along the floor at most (the ramp: %.1f "
+      "mm), slide %.3f mm a frame, floor residual %.3f mm, %d iterations\n",
+      1000 * worst_move, 1000 * worst_ramp, 1000 * worst_slide, 1000 * r->max_anchor_residual,
+      r->iterations);
+  EXPECT_LE(worst_move, worst_ramp + 0.005);
+  EXPECT_LE(worst_slide, 0.001);
+  EXPECT_LE(r->max_anchor_residual, 0.001);
 }
 
 TEST(DriftCorrectionTest, BadInputIsAClearError) {
