@@ -330,6 +330,8 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     report.seconds_shape_poses = shape.seconds_poses;
     report.seconds_shape_params = shape.seconds_shape;
     report.seconds_shape_field = shape.seconds_displacement;
+    report.shape_round_silhouette_rms = shape.round_silhouette_rms;
+    report.shape_round_steps = shape.round_shape_steps;
     for (size_t j = 0; j < frame_reports.size(); ++j) {
       frame_reports[j].q = shape.frames[j].q;
       frame_reports[j].score = shape.frames[j].score;
@@ -398,6 +400,14 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     const std::vector<double> values = report.shape.ToVector();
     for (size_t i = 0; i < names.size(); ++i) shape[names[i]] = values[i];
     j["shape"] = shape;
+  }
+  {
+    json rounds = json::array();
+    for (size_t r = 0; r < report.shape_round_steps.size(); ++r) {
+      rounds.push_back({{"silhouette_rms_m", report.shape_round_silhouette_rms[r]},
+                        {"shape_step", report.shape_round_steps[r]}});
+    }
+    j["shape_rounds"] = rounds;
   }
   j["stature_m"] = report.stature;
   j["stature_estimate_m"] = report.stature_estimate;

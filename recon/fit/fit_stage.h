@@ -84,7 +84,9 @@ struct FitStageReport {
   double seconds_shape = 0;
   double seconds_shape_poses = 0;   // of seconds_shape: pose refinement
   double seconds_shape_params = 0;  // shape parameters
-  double seconds_shape_field = 0;   // displacement field
+  // The shape fit's pose / shape rounds: rms silhouette residual (m) and shape step after each.
+  std::vector<double> shape_round_silhouette_rms, shape_round_steps;
+  double seconds_shape_field = 0;  // displacement field
 };
 
 // Runs the fit and writes its outputs into out_dir (created if needed).

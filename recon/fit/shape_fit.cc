@@ -81,8 +81,12 @@ double SignedMaskDistance(const SilhouetteTarget& t, int v, const Eigen::Vector2
 struct SilhouettePair {
   int frame, view, vertex;
 };
+// A model vertex outside its frame's hull, with the hull's tangent plane at its closest point
+// (point and outward normal), held through an iteration: the iteration's steps are small, and
+// holding the plane spares a closest-point query per pair at every evaluation.
 struct HullPair {
   int frame, vertex;
+  Vec3 point, normal;
 };
 
 struct Problem {
@@ -151,8 +155,9 @@ struct Problem {
           const Vec3 p = mesh.V.row(i).transpose();
           const ClosestPoint c = frame.hull_caster->Closest(p, 0.2);
           if (c.face < 0) continue;
-          const double s = (p - c.point).dot(hull_face_normals[f].row(c.face).transpose());
-          if (s > o.inside_hull_tolerance) hull_f[f].push_back({f, i});
+          const Vec3 n = hull_face_normals[f].row(c.face).transpose();
+          const double s = (p - c.point).dot(n);
+          if (s > o.inside_hull_tolerance) hull_f[f].push_back({f, i, c.point, n});
         }
       }
     }
@@ -188,11 +193,7 @@ struct Problem {
     for (int k = 0; k < static_cast<int>(hull.size()); ++k) {
       const HullPair& h = hull[k];
       const Vec3 p = posed[h.frame].row(h.vertex).transpose();
-      const ClosestPoint c = (*frames)[h.frame].hull_caster->Closest(p, 0.3);
-      double s = 0;
-      if (c.face >= 0) {
-        s = (p - c.point).dot(hull_face_normals[h.frame].row(c.face).transpose());
-      }
+      const double s = (p - h.point).dot(h.normal);
       r[sil.size() + k] = wh * std::max(0.0, s - o.inside_hull_tolerance);
     }
     r.tail(x.size()) = std::sqrt(o.shape_prior_weight) * (x - x0).cwiseQuotient(prior_widths);
@@ -284,6 +285,8 @@ std::vector<double> ShapePriorWidths() {
 
 Status ShapeFitOptions::Validate() const {
   if (rounds < 1) return InvalidArgument("shape fit: rounds must be >= 1");
+  if (!(shape_tolerance >= 0)) return InvalidArgument("shape fit: shape_tolerance must be >= 0");
+  if (later_round_passes < 1) return InvalidArgument("shape fit: later_round_passes must be >= 1");
   if (gauss_newton_iterations < 1) {
     return InvalidArgument("shape fit: gauss_newton_iterations must be >= 1");
   }
@@ -351,9 +354,10 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
   for (const ShapeFitFrame& f : frames) {
     fit_data.push_back(MakePoseFitData(f.hull, f.hull_caster, *f.target));
   }
-  // Refines every frame's pose on `body`.
+  // Refines every frame's pose on `body`: with `passes` > 0, that many correspondence passes at
+  // most and no final search, else as options.refine says.
   ShapeFitResult result;
-  auto refine_poses = [&](const BodyModel& body) -> Status {
+  auto refine_poses = [&](const BodyModel& body, int passes) -> Status {
     const auto t_poses = Clock::now();
     std::vector<std::unique_ptr<PoseRefiner>> refiners(threads);
     for (auto& r : refiners) {
@@ -361,6 +365,10 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
     }
     PoseRefineOptions ro = options.refine;
     ro.threads = 1;
+    if (passes > 0) {
+      ro.outer_iterations = std::min(ro.outer_iterations, passes);
+      ro.final_search = false;
+    }
     std::vector<Status> errors(frames.size());
 #pragma omp parallel for num_threads(threads) schedule(dynamic)
     for (int f = 0; f < static_cast<int>(frames.size()); ++f) {
@@ -381,8 +389,9 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
   std::vector<HullPair> hull;
   for (int round = 0; round < options.rounds; ++round) {
     MOCAP_ASSIGN_OR_RETURN(BodyModel body, reshaper.Reshape(FromEigen(x)));
-    MOCAP_RETURN_IF_ERROR(refine_poses(body));
+    MOCAP_RETURN_IF_ERROR(refine_poses(body, round == 0 ? 0 : options.later_round_passes));
     const auto t_shape = Clock::now();
+    const Eigen::VectorXd x_round = x;
     for (int it = 0; it < options.gauss_newton_iterations; ++it) {
       MOCAP_ASSIGN_OR_RETURN(const std::vector<Points3> posed, problem.Posed(x, nullptr));
       problem.Pairs(posed, &sil, &hull);
@@ -423,6 +432,8 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
     result.round_silhouette_rms.push_back(
         std::sqrt(r_end.head(sil.size()).squaredNorm()));  // residuals carry 1/sqrt(N)
     (void)n_sil;
+    result.round_shape_steps.push_back((x - x_round).cwiseAbs().maxCoeff());
+    if (result.round_shape_steps.back() < options.shape_tolerance) break;
   }
   result.shape = FromEigen(x);
 
@@ -434,7 +445,7 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
     MOCAP_ASSIGN_OR_RETURN(regressor, LearnJointRegressor(base, base_shape, options.regressor));
   }
   MOCAP_ASSIGN_OR_RETURN(BodyModel body, reshaper.Reshape(result.shape));
-  MOCAP_RETURN_IF_ERROR(refine_poses(body));
+  MOCAP_RETURN_IF_ERROR(refine_poses(body, 0));
   if (options.displacement_field) {
     for (int pass = 0; pass < 2; ++pass) {
       const auto t_field = Clock::now();
@@ -446,7 +457,7 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
         MOCAP_ASSIGN_OR_RETURN(body, reshaper.Reshape(result.shape));
         body.rest_mesh.V = rest + displacement;
       }
-      MOCAP_RETURN_IF_ERROR(refine_poses(body));
+      MOCAP_RETURN_IF_ERROR(refine_poses(body, 0));
     }
   }
   result.displacement = displacement;

@@ -62,8 +62,20 @@ struct ShapeFitFrame {
 std::vector<double> ShapePriorWidths();
 
 struct ShapeFitOptions {
-  int rounds = 3;                   // pose / shape alternations, >= 1; default 3
+  // Pose / shape alternations, >= 1; default 5. Holding one while solving the other moves
+  // slowly along a valley of the two together (where a nearly straight limb bends, say): the
+  // shape's steps shrink by about a third a round. On the far-shape template capture (5 fit
+  // frames) the joint error was 11.4 / 10.6 / 10.1 mm with 3 / 5 / 8 rounds, each round after
+  // the first costing about 1.5 s for 5 frames.
+  int rounds = 5;
   int gauss_newton_iterations = 3;  // shape iterations per round, >= 1; default 3
+  // The rounds stop once a round's shape step is below this (the largest change of an entry of
+  // the shape vector: metres of stature, dimensionless ratios), >= 0; default 0.002.
+  double shape_tolerance = 0.002;
+  // Correspondence passes of the pose refinement in the rounds after the first, whose poses
+  // start converged for a nearly equal shape (the first round and the final poses run
+  // refine.outer_iterations), >= 1; default 2.
+  int later_round_passes = 2;
   // Weight of the prior (per squared prior width), >= 0; default 4e-6: a change of one width
   // costs as much as 2 mm of rms residual.
   double shape_prior_weight = 4e-6;
@@ -100,6 +112,7 @@ struct ShapeFitResult {
   BodyModel body;        // the personalised body (joints regressed from its surface)
   std::vector<ShapeFitFrameResult> frames;
   std::vector<double> round_silhouette_rms;  // rms silhouette residual after each round (m)
+  std::vector<double> round_shape_steps;     // each round's shape step (see shape_tolerance)
   double seconds = 0;                        // the whole fit
   double seconds_poses = 0;                  // of which pose refinement
   double seconds_shape = 0;                  // shape parameters (Gauss-Newton)

@@ -197,9 +197,9 @@ TEST(FitStageTest, PersonalisesAFarFromDefaultTemplateSubject) {
        std::to_string(report->frames[0].frame) + ".png")));
   const Accuracy acc = Evaluate(so.out_dir, *report);
   // The requirements met today: mean joint-centre error at the fitted frames <= 25 mm (measured
-  // 12.7 mm), the personalised surface against the truth surface in the same pose, both
+  // 10.6 mm), the personalised surface against the truth surface in the same pose, both
   // directions, mean <= 8 mm and 95th percentile <= 20 mm (measured 4.6 and 13.8 mm), and the
-  // leg segments within 3% of the truth (measured 0.7% and 0.4%).
+  // leg segments within 3% of the truth (measured 2.4% and 0.9%).
   EXPECT_LE(acc.joint_mean, 0.025);
   EXPECT_LE(acc.surface_mean, 0.008);
   EXPECT_LE(acc.surface_p95, 0.020);
@@ -208,7 +208,7 @@ TEST(FitStageTest, PersonalisesAFarFromDefaultTemplateSubject) {
     EXPECT_LE(acc.segment_error.at(segment), 0.03) << segment;
   }
   // Not met yet, so printed above rather than asserted: the arm and trunk segments within 3%
-  // (measured: upper arms +4.1%, forearms -8.6%, pelvis to neck +4.2%: where a straight arm
+  // (measured: upper arms +1.6%, forearms -7.0%, pelvis to neck +3.1%: where a straight arm
   // bends is poorly seen), and IoU >= 0.97 in every view against the truth masks (measured min
   // 0.931, mean 0.953; the written calibration is off by 0.1 degrees and 3 mm, about a pixel).
 }
@@ -237,12 +237,12 @@ TEST(FitStageTest, MakeHumanSubject) {
   ASSERT_TRUE(report.ok()) << report.status().ToString();
   const Accuracy acc = Evaluate(so.out_dir, *report);
   std::printf("after removing each joint's mean offset: %.1f mm\n", 1000 * acc.joint_offset_free);
-  // Not met yet, so printed rather than asserted: the raw joint error <= 25 mm (measured 50.6
+  // Not met yet, so printed rather than asserted: the raw joint error <= 25 mm (measured 47.0
   // mm: the two rigs place their joints differently, and the template's proportions hold its
-  // arm lengths) and the surface, mean <= 8 mm and p95 <= 20 mm (measured 10.7 and 32.6 mm: the
+  // arm lengths) and the surface, mean <= 8 mm and p95 <= 20 mm (measured 10.5 and 32.7 mm: the
   // template has no fingers or ears). Asserted: once each joint's mean offset over the fitted
   // frames is removed, the joints move with the truth's within the 25 mm requirement (measured
-  // 12.3 mm), which guards the pose fit itself.
+  // 10.9 mm), which guards the pose fit itself.
   EXPECT_LE(acc.joint_offset_free, 0.025);
 }
 
