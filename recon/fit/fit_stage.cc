@@ -332,6 +332,7 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     report.seconds_shape_field = shape.seconds_displacement;
     report.shape_round_silhouette_rms = shape.round_silhouette_rms;
     report.shape_round_steps = shape.round_shape_steps;
+    report.shape_round_undone = shape.round_undone;
     for (size_t j = 0; j < frame_reports.size(); ++j) {
       frame_reports[j].q = shape.frames[j].q;
       frame_reports[j].score = shape.frames[j].score;
@@ -405,7 +406,8 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     json rounds = json::array();
     for (size_t r = 0; r < report.shape_round_steps.size(); ++r) {
       rounds.push_back({{"silhouette_rms_m", report.shape_round_silhouette_rms[r]},
-                        {"shape_step", report.shape_round_steps[r]}});
+                        {"shape_step", report.shape_round_steps[r]},
+                        {"undone", static_cast<int>(r) == report.shape_round_undone}});
     }
     j["shape_rounds"] = rounds;
   }

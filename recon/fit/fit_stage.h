@@ -86,6 +86,7 @@ struct FitStageReport {
   double seconds_shape_params = 0;  // shape parameters
   // The shape fit's pose / shape rounds: rms silhouette residual (m) and shape step after each.
   std::vector<double> shape_round_silhouette_rms, shape_round_steps;
+  int shape_round_undone = -1;     // a round undone for worsening the silhouettes, or -1
   double seconds_shape_field = 0;  // displacement field
 };
 

@@ -286,6 +286,7 @@ std::vector<double> ShapePriorWidths() {
 Status ShapeFitOptions::Validate() const {
   if (rounds < 1) return InvalidArgument("shape fit: rounds must be >= 1");
   if (!(shape_tolerance >= 0)) return InvalidArgument("shape fit: shape_tolerance must be >= 0");
+  if (!(max_round_rise >= 0)) return InvalidArgument("shape fit: max_round_rise must be >= 0");
   if (later_round_passes < 1) return InvalidArgument("shape fit: later_round_passes must be >= 1");
   if (gauss_newton_iterations < 1) {
     return InvalidArgument("shape fit: gauss_newton_iterations must be >= 1");
@@ -433,6 +434,15 @@ Result<ShapeFitResult> FitShape(const BodyModel& base, const ShapeParams& base_s
         std::sqrt(r_end.head(sil.size()).squaredNorm()));  // residuals carry 1/sqrt(N)
     (void)n_sil;
     result.round_shape_steps.push_back((x - x_round).cwiseAbs().maxCoeff());
+    // A round that leaves the silhouettes clearly worse than the last one (bad masks or hulls
+    // pulling the shape away, as on real video) is undone, and the rounds end.
+    const size_t nr = result.round_silhouette_rms.size();
+    if (nr >= 2 && result.round_silhouette_rms[nr - 1] >
+                       (1 + options.max_round_rise) * result.round_silhouette_rms[nr - 2]) {
+      x = x_round;
+      result.round_undone = static_cast<int>(nr - 1);
+      break;
+    }
     if (result.round_shape_steps.back() < options.shape_tolerance) break;
   }
   result.shape = FromEigen(x);

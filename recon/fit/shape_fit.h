@@ -72,6 +72,11 @@ struct ShapeFitOptions {
   // The rounds stop once a round's shape step is below this (the largest change of an entry of
   // the shape vector: metres of stature, dimensionless ratios), >= 0; default 0.002.
   double shape_tolerance = 0.002;
+  // A round after the first whose rms silhouette residual rises by more than this fraction
+  // over the last round's is undone and ends the rounds, >= 0; default 0.02. (Synthetic
+  // captures rise by 0.8% at most from round to round; the real four-camera demo's second round
+  // rose 2.6%, and its later rounds kept rising while the shape wandered.)
+  double max_round_rise = 0.02;
   // Correspondence passes of the pose refinement in the rounds after the first, whose poses
   // start converged for a nearly equal shape (the first round and the final poses run
   // refine.outer_iterations), >= 1; default 2.
@@ -113,6 +118,7 @@ struct ShapeFitResult {
   std::vector<ShapeFitFrameResult> frames;
   std::vector<double> round_silhouette_rms;  // rms silhouette residual after each round (m)
   std::vector<double> round_shape_steps;     // each round's shape step (see shape_tolerance)
+  int round_undone = -1;                     // the round undone by max_round_rise, or -1
   double seconds = 0;                        // the whole fit
   double seconds_poses = 0;                  // of which pose refinement
   double seconds_shape = 0;                  // shape parameters (Gauss-Newton)

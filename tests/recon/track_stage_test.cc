@@ -271,8 +271,8 @@ TEST(TrackStageTest, MakeHumanWithShapeTarget) {
   const MotionAccuracy acc =
       TrackMakeHuman("track_stage_test_makehuman_target",
                      "targets/universal-male-young-averagemuscle-minweight.target", 120);
-  // The bounds above; measured 14.4 mm offset-free, 2.0 mm of sliding in 19 contact frames, raw
-  // MPJPE 42 mm (the rigs' joint centres).
+  // The bounds above; measured 11.6 mm offset-free, 0.5 mm of sliding in 19 contact frames, raw
+  // MPJPE 43 mm (the rigs' joint centres).
   EXPECT_GE(acc.valid_share, 0.98);
   EXPECT_LE(acc.offset_free, 0.015);
   EXPECT_GE(acc.contact_frames, 10);
