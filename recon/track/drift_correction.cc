@@ -166,9 +166,13 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
   // Along-floor anchors held at a fixed place through the chain of no-slide rows: those of a
   // contact that began before the window, per frame.
   std::vector<std::vector<PointAnchor>> pinned(m);
+  // An anchor along the floor's normal holds a height; the others hold a place along the floor.
+  auto on_floor_normal = [&](const PointAnchor& an) {
+    return std::abs(an.normal.dot(floor_normal)) > 0.999;
+  };
   for (int i = 0; i < m; ++i) {
     for (const PointAnchor& an : window[i].anchors) {
-      const bool floor = std::abs(an.normal.dot(floor_normal)) > 0.999;
+      const bool floor = on_floor_normal(an);
       if (floor || (i == 0 && Has(previous_anchors, an))) {
         rows.push_back({-1, i, an.vertex, an.normal, an.offset, false});
       }
@@ -202,7 +206,7 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
   pose_all(result.q);
   for (int i = 0; i < m; ++i) {
     for (const PointAnchor& an : window[i].anchors) {
-      const bool floor = std::abs(an.normal.dot(floor_normal)) > 0.999;
+      const bool floor = on_floor_normal(an);
       if (floor || Has(pinned[i], an)) continue;
       Row row{-1, i, an.vertex, an.normal, an.normal.dot(fv[i].p.at(an.vertex)), false};
       row.place = true;
