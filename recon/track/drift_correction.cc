@@ -26,6 +26,10 @@ Status DriftCorrectionOptions::Validate() const {
     return InvalidArgument("drift correction: place_weight " + FormatNumber(place_weight) +
                            " must be finite and >= 0");
   }
+  if (!(max_root_shift > 0) || !std::isfinite(max_root_shift)) {
+    return InvalidArgument("drift correction: max_root_shift " + FormatNumber(max_root_shift) +
+                           " must be finite and > 0");
+  }
   if (!(tolerance >= 0) || !std::isfinite(tolerance)) {
     return InvalidArgument("drift correction: tolerance " + FormatNumber(tolerance) +
                            " must be finite and >= 0");
@@ -158,6 +162,7 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
     result.q[i] = sk.Clamp(window[i].q + c[i]);
     c[i] = result.q[i] - window[i].q;
   }
+  const std::vector<Eigen::VectorXd> ramp = result.q;
 
   // The residual rows: floor height; the place of a contact that began before the window; no
   // sliding between consecutive frames of a contact.
@@ -327,6 +332,18 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
       }
     }
     if (!accepted) break;  // no step lowers the cost: at its minimum to working precision
+  }
+  // The root's shift from the ramp: a solve that moves the whole body to hold a foot is
+  // replaced by the ramp.
+  for (int i = 0; i < m; ++i) {
+    const Eigen::Vector3d at = ForwardKinematics(sk, result.q[i]).JointPosition(0);
+    const Eigen::Vector3d ramp_at = ForwardKinematics(sk, ramp[i]).JointPosition(0);
+    if ((at - ramp_at).norm() > options.max_root_shift) {
+      result.q = ramp;
+      result.ramp = true;
+      pose_all(result.q);
+      break;
+    }
   }
   for (const Row& row : rows) {
     const double r = std::abs(residual(row));

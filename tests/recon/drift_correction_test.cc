@@ -348,6 +348,49 @@ TEST(DriftCorrectionTest, ASoftlyHeldContactMovesWithTheCorrectionOnly) {
   EXPECT_LE(r->max_anchor_residual, 0.001);
 }
 
+// The key pose's left leg differs from the tracked one by more than the held foot can take up
+// within the joint limits (the ankle bent past its limits, the knee and hip far from the
+// tracked ones): holding the foot through the contact (frames 8-20) then takes moving the whole
+// body over it, as the MakeHuman walk met (13 cm). That solve is refused for the ramp, which
+// moves the foot instead of the body.
+TEST(DriftCorrectionTest, HoldingAFootByMovingTheWholeBodyFallsBackToTheRamp) {
+  Scenario s = MakeScenario(true);
+  const Skeleton& sk = s.body.skeleton;
+  AddDof(sk, &s.end_correction, "left_ankle.dorsiflexion", Deg(45));
+  AddDof(sk, &s.end_correction, "left_ankle.inversion", Deg(30));
+  AddDof(sk, &s.end_correction, "left_knee.flexion", Deg(50));
+  AddDof(sk, &s.end_correction, "left_hip.flexion", Deg(-25));
+  DriftCorrectionOptions unguarded;
+  unguarded.max_root_shift = 1e9;
+  auto free = CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, unguarded);
+  ASSERT_TRUE(free.ok()) << free.status().ToString();
+  auto root_shift = [&](const DriftCorrectionResult& r) {
+    double worst = 0;
+    for (int i = 0; i < kWindow; ++i) {
+      const Eigen::VectorXd ramp =
+          sk.Clamp(s.window[i].q + static_cast<double>(i + 1) / (kWindow + 1) * s.end_correction);
+      worst = std::max(worst, (ForwardKinematics(sk, r.q[i]).JointPosition(0) -
+                               ForwardKinematics(sk, ramp).JointPosition(0))
+                                  .norm());
+    }
+    return worst;
+  };
+  auto r = CorrectDrift(s.body, s.window, s.end_correction, kUp);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  std::printf("unguarded solve: root moved %.1f mm from the ramp; guarded: %.1f mm (ramp %d)\n",
+              1000 * root_shift(*free), 1000 * root_shift(*r), r->ramp ? 1 : 0);
+  // The scenario is one the unguarded solve meets by moving the body.
+  ASSERT_GT(root_shift(*free), DriftCorrectionOptions().max_root_shift);
+  EXPECT_FALSE(free->ramp);
+  EXPECT_TRUE(r->ramp);
+  EXPECT_LE(root_shift(*r), 1e-9);
+  // An ordinary window (the scenario's own correction, its contact held) is solved, not ramped.
+  const Scenario plain = MakeScenario(true);
+  auto solved = CorrectDrift(plain.body, plain.window, plain.end_correction, kUp);
+  ASSERT_TRUE(solved.ok()) << solved.status().ToString();
+  EXPECT_FALSE(solved->ramp);
+}
+
 TEST(DriftCorrectionTest, BadInputIsAClearError) {
   Scenario s = MakeScenario(true);
   {
@@ -375,6 +418,10 @@ TEST(DriftCorrectionTest, BadInputIsAClearError) {
   o.anchor_weight = 0;
   ExpectError(CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, o).status(),
               {"anchor_weight"}, "zero weight");
+  DriftCorrectionOptions no_shift;
+  no_shift.max_root_shift = 0;
+  ExpectError(CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, no_shift).status(),
+              {"max_root_shift"}, "zero root shift");
   ExpectError(CorrectDrift(s.body, s.window, s.end_correction, Eigen::Vector3d(0, 0, 0.5)).status(),
               {"floor normal"}, "short floor normal");
   {
