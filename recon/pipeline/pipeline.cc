@@ -65,6 +65,7 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
                       {"valid", f.valid},
                       {"key_frame", f.key_frame},
                       {"drift_window", f.drift_window},
+                      {"drift_ramp", f.drift_ramp},
                       {"rescued", f.rescued},
                       {"q", std::vector<double>(f.q.data(), f.q.data() + f.q.size())},
                       {"view_iou", f.view_iou},

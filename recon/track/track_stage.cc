@@ -568,6 +568,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
           }
           for (size_t w = 0; w < at.size(); ++w) report.frames[at[w]].q = corrected->q[w];
           fr.drift_window = static_cast<int>(at.size());
+          fr.drift_ramp = corrected->ramp;
         }
         q = candidate;
         s = cs;

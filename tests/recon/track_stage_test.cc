@@ -238,10 +238,11 @@ TEST(TrackStageTest, DriftCorrectionsKeepHeldFeetStill) {
   to.key_frame_margin = 0;
   TrackStageReport report;
   const MotionAccuracy acc = TrackMakeHuman("track_stage_test_makehuman_drift", "", 0, to, &report);
-  int corrected = 0, through_contacts = 0;
+  int corrected = 0, through_contacts = 0, ramped = 0;
   for (const TrackFrameReport& f : report.frames) {
     if (f.drift_window == 0) continue;
     ++corrected;
+    ramped += f.drift_ramp ? 1 : 0;
     bool held = false;
     for (int i = 0; i < static_cast<int>(report.frames.size()); ++i) {
       if (report.frames[i].frame < f.frame && report.frames[i].frame >= f.frame - f.drift_window &&
@@ -251,8 +252,8 @@ TEST(TrackStageTest, DriftCorrectionsKeepHeldFeetStill) {
     }
     through_contacts += held ? 1 : 0;
   }
-  std::printf("drift corrections: %d, %d of them over frames with feet held\n", corrected,
-              through_contacts);
+  std::printf("drift corrections: %d, %d of them over frames with feet held, %d as plain ramps\n",
+              corrected, through_contacts, ramped);
   ASSERT_GE(through_contacts, 1) << "no correction was spread over held feet: nothing tested";
   // Measured 1.5 mm of sliding (the ramp with each held frame re-solved on its own, which the
   // batch solve replaced, gave 5.0 mm) and 11.3 mm offset-free.
