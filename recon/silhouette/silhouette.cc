@@ -636,6 +636,12 @@ Status SilhouetteOptions::Validate() const {
   if (attach_distance < 0 || attach_distance > 100) {
     return InvalidArgument("silhouette: attach_distance must be in [0, 100] px");
   }
+  if (far_distance < 0 || far_distance > 1000) {
+    return InvalidArgument("silhouette: far_distance must be in [0, 1000] px");
+  }
+  if (!(far_fraction > 0 && far_fraction <= 1)) {
+    return InvalidArgument("silhouette: far_fraction must be in (0, 1]");
+  }
   if (min_component_area < 0) {
     return InvalidArgument("silhouette: min_component_area must be >= 0 px");
   }
@@ -662,6 +668,7 @@ SilhouetteOptions LearnedModelCleaning() {
   o.open_radius = 3;
   o.close_radius = 10;
   o.max_hole_fraction = 0.3;
+  o.far_distance = 150;
   return o;
 }
 
@@ -687,6 +694,8 @@ SilhouetteOptions ScaledToImage(const SilhouetteOptions& options, cv::Size size)
   // small is none.
   if (o.close_radius < 2) o.close_radius = 0;
   o.attach_distance = scaled(options.attach_distance, 100);
+  // At least one pixel: a scaled rule stays a rule.
+  if (options.far_distance > 0) o.far_distance = std::max(1, scaled(options.far_distance, 1000));
   o.min_component_area = static_cast<int>(std::lround(options.min_component_area * f * f));
   o.size_reference = 0.0;
   return o;
@@ -851,27 +860,33 @@ cv::Mat CleanMaskWithBox(const cv::Mat& raw, const SilhouetteOptions& given, cv:
   for (int c = 0; c < n; ++c) largest = std::max(largest, area[c]);
   const double keep_area = std::max(static_cast<double>(options.min_component_area),
                                     options.component_fraction * largest);
+  // With far_distance, only components of at least far_fraction of the largest are kept
+  // wherever they are; those between keep_area and that must lie within far_distance of them.
+  const double core_area =
+      options.far_distance > 0 ? std::max(keep_area, options.far_fraction * largest) : keep_area;
   std::vector<uint8_t>& keep = b.flag;
   keep.assign(n, 0);
   int kept_area = 0;
-  bool any_small = false;
   for (int c = 0; c < n; ++c) {
-    if (area[c] >= keep_area) {
+    if (area[c] >= core_area) {
       keep[c] = 1;
       kept_area += area[c];
-    } else if (area[c] >= options.min_component_area) {
-      any_small = true;
     }
   }
-  if (any_small && options.attach_distance > 0 && kept_area > 0) {
-    // A small component is attached when the distance transform of the kept components,
-    // OpenCV's DIST_L2 with a 3x3 mask, is within attach_distance at its nearest pixel: the
-    // smallest chamfer distance between its runs and the kept runs. The chamfer distance is at
-    // least `axis` per pixel of chessboard distance, which bounds the rows to look at.
+  // Keeps the components not kept yet with min_area <= area < max_area whose distance to the
+  // kept components is at most max_distance: the distance transform of the kept components,
+  // OpenCV's DIST_L2 with a 3x3 mask, at the candidate's nearest pixel, i.e. the smallest
+  // chamfer distance between its runs and the kept runs. The chamfer distance is at least
+  // `axis` per pixel of chessboard distance, which bounds the rows to look at.
+  auto keep_near = [&](int max_distance, double min_area, double max_area) {
+    bool any = false;
+    for (int c = 0; c < n && !any; ++c) any = !keep[c] && area[c] >= min_area && area[c] < max_area;
+    if (!any || max_distance <= 0 || kept_area == 0) return;
+    auto candidate = [&](int c) { return !keep[c] && area[c] >= min_area && area[c] < max_area; };
     const int axis = ChamferAxis(), diagonal = ChamferDiagonal();
     const float scale = 1.f / (1 << kChamferShift);
     const int rows_apart =
-        static_cast<int>((static_cast<long>(options.attach_distance) << kChamferShift) / axis);
+        static_cast<int>((static_cast<long>(max_distance) << kChamferShift) / axis);
     b.kept_row.assign(size.height + 1, 0);
     b.kept_runs.clear();
     for (int y = 0; y < size.height; ++y) {
@@ -885,7 +900,7 @@ cv::Mat CleanMaskWithBox(const cv::Mat& raw, const SilhouetteOptions& given, cv:
     nearest.assign(n, std::numeric_limits<int>::max());
     for (int i = 0; i < nr; ++i) {
       const int c = b.label[i];
-      if (keep[c] || area[c] < options.min_component_area) continue;
+      if (!candidate(c)) continue;
       const Run& a = runs[i];
       const int y0 = std::max(0, a.y - rows_apart),
                 y1 = std::min(size.height - 1, a.y + rows_apart);
@@ -906,17 +921,21 @@ cv::Mat CleanMaskWithBox(const cv::Mat& raw, const SilhouetteOptions& given, cv:
         }
       }
     }
+    // Decided after all distances are known: the kept set is the one measured against.
     for (int c = 0; c < n; ++c) {
-      if (keep[c] || area[c] < options.min_component_area) continue;
+      if (!candidate(c)) continue;
       if (nearest[c] == std::numeric_limits<int>::max()) continue;  // nothing kept near
       // As the transform gives it: a float in pixels.
       const float distance = static_cast<float>(nearest[c] * scale);
-      if (distance <= options.attach_distance) {
+      if (distance <= max_distance) {
         keep[c] = 1;
         kept_area += area[c];
       }
     }
-  }
+  };
+  if (core_area > keep_area) keep_near(options.far_distance, keep_area, core_area);
+  // Smaller components (and far ones that were not kept) near the kept ones.
+  keep_near(options.attach_distance, options.min_component_area, core_area);
   cv::Mat out = Recycled(size, CV_8UC1);
   out.setTo(0);
   int bx0 = size.width, by0 = size.height, bx1 = 0, by1 = 0;  // the kept runs' bounding box

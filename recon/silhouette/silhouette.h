@@ -56,13 +56,21 @@ struct SilhouetteOptions {
   // distance of a kept one (px), 0 = never; default 12: a forearm whose colour matches the floor
   // at the elbow is cut off by a gap of some pixels, while noise and ghosts lie far away.
   int attach_distance = 12;
+  // Components far from the body: those of less than far_fraction of the largest's area are kept
+  // (by component_fraction) only when they lie within far_distance of one that large (px), 0 =
+  // no such rule; default 0. A learned background leaves blobs of a third of the person's size
+  // where the light on a glossy floor changes, hundreds of pixels from the person, while the
+  // pieces that the differencing cuts off a body lie close to the rest of it.
+  int far_distance = 0;
+  double far_fraction = 0.5;        // see far_distance (dimensionless, in (0, 1]); default 0.5
   bool fill_holes = true;           // fill background regions not connected to the border, true
   double max_hole_fraction = 0.05;  // fill only holes up to this fraction of the mask's area,
                                     // leaving true gaps such as an arm on the hip; 1 = all; 0.05
   // The larger image side (px) for which the sizes above (blur_sigma, median_size, open_radius,
-  // close_radius, attach_distance, and min_component_area as an area) are given: every image
-  // scales them by its own larger side over this one, so that one set of options cleans a 320 px
-  // and a 1920 px view alike; 0 = no scaling, the sizes are the image's own pixels; default 0.
+  // close_radius, attach_distance, far_distance, and min_component_area as an area) are given:
+  // every image scales them by its own larger side over this one, so that one set of options cleans
+  // a 320 px and a 1920 px view alike; 0 = no scaling, the sizes are the image's own pixels;
+  // default 0.
   double size_reference = 0.0;
   // Sub-pixel boundary refinement (RefineBoundary), after the clean-up, when a background colour
   // is known (a plate, or a learned model's background image): pixels within this distance of
@@ -130,7 +138,10 @@ double MaskIoU(const cv::Mat& a, const cv::Mat& b);
 // of 10 px (about 2 cm on a person 900 px tall) bridges the cracks where clothes match the floor;
 // holes up to 30% of the mask are filled (the torso's inside where the person stood longest).
 // On the Pose2Sim demo a closing of 20 or 30 px merged the parts of more hulls but grew the
-// others beyond a person's volume.
+// others beyond a person's volume. Components under half the largest's area are kept only
+// within 150 px (8% of the view) of one that large: on the demo, the blobs that light changes
+// leave on the floor were 27-42% of the person at 229-695 px from it, while the body's pieces
+// cut off by the differencing lay within 91 px.
 SilhouetteOptions LearnedModelCleaning();
 
 struct BackgroundModelOptions {

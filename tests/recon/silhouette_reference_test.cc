@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <random>
 #include <string>
@@ -53,19 +54,21 @@ cv::Mat ReferenceCleanMask(const cv::Mat& raw, const SilhouetteOptions& given) {
   for (int i = 1; i < n; ++i) largest = std::max(largest, stats.at<int>(i, cv::CC_STAT_AREA));
   const double keep_area = std::max(static_cast<double>(options.min_component_area),
                                     options.component_fraction * largest);
+  const double core_area =
+      options.far_distance > 0 ? std::max(keep_area, options.far_fraction * largest) : keep_area;
   std::vector<uint8_t> keep(n, 0);
   int kept_area = 0;
-  bool any_small = false;
   for (int i = 1; i < n; ++i) {
     const int area = stats.at<int>(i, cv::CC_STAT_AREA);
-    if (area >= keep_area) {
+    if (area >= core_area) {
       keep[i] = 255;
       kept_area += area;
-    } else if (area >= options.min_component_area) {
-      any_small = true;
     }
   }
-  if (any_small && options.attach_distance > 0 && kept_area > 0) {
+  // Keeps the components of min_area <= area < max_area within max_distance of the kept ones,
+  // by the distance transform of the kept components.
+  auto keep_near = [&](double max_distance, double min_area, double max_area) {
+    if (max_distance <= 0 || kept_area == 0) return;
     cv::Mat not_kept(mask.size(), CV_8UC1);
     for (int y = 0; y < mask.rows; ++y) {
       for (int x = 0; x < mask.cols; ++x) {
@@ -83,12 +86,14 @@ cv::Mat ReferenceCleanMask(const cv::Mat& raw, const SilhouetteOptions& given) {
     }
     for (int i = 1; i < n; ++i) {
       const int area = stats.at<int>(i, cv::CC_STAT_AREA);
-      if (!keep[i] && area >= options.min_component_area && nearest[i] <= options.attach_distance) {
+      if (!keep[i] && area >= min_area && area < max_area && nearest[i] <= max_distance) {
         keep[i] = 255;
         kept_area += area;
       }
     }
-  }
+  };
+  if (core_area > keep_area) keep_near(options.far_distance, keep_area, core_area);
+  keep_near(options.attach_distance, options.min_component_area, core_area);
   cv::Mat out(mask.size(), CV_8UC1);
   for (int y = 0; y < out.rows; ++y) {
     for (int x = 0; x < out.cols; ++x) out.at<uint8_t>(y, x) = keep[labels.at<int>(y, x)];
@@ -282,6 +287,8 @@ SilhouetteOptions RandomOptions(int kind, std::mt19937& rng) {
   o.component_fraction = pick({1, 5, 5, 30, 100}) / 100.0;
   o.min_component_area = pick({0, 1, 20, 20, 200});
   o.attach_distance = pick({0, 1, 12, 12, 30, 100});
+  o.far_distance = pick({0, 0, 5, 20, 60});
+  o.far_fraction = pick({20, 50, 50, 100}) / 100.0;
   o.fill_holes = pick({0, 1, 1}) == 1;
   o.max_hole_fraction = pick({0, 5, 30, 100}) / 100.0;
   if (pick({0, 0, 0, 1}) == 1) o.size_reference = pick({320, 1920});
@@ -295,7 +302,7 @@ SilhouetteOptions RandomOptions(int kind, std::mt19937& rng) {
 // more than 20 of the 400 cases (with this seed they change 155, 42, 90 and 268).
 TEST(CleanMaskReferenceTest, RandomMasksMatchTheWholeImageReference) {
   std::mt19937 rng(20240611);
-  int filtered = 0, attached = 0, filled = 0, removed = 0;
+  int filtered = 0, attached = 0, filled = 0, removed = 0, far = 0;
   for (int trial = 0; trial < 400; ++trial) {
     const int kind = trial % 5 == 0 ? 0 : trial % 5 == 1 ? 1 : 2;
     const SilhouetteOptions options = RandomOptions(kind, rng);
@@ -312,9 +319,10 @@ TEST(CleanMaskReferenceTest, RandomMasksMatchTheWholeImageReference) {
     ASSERT_EQ(Differences(got, expected), 0)
         << "trial " << trial << ": " << size << " median " << options.median_size << " open "
         << options.open_radius << " close " << options.close_radius << " attach "
-        << options.attach_distance << " min area " << options.min_component_area << " fraction "
-        << options.component_fraction << " holes " << options.fill_holes << " "
-        << options.max_hole_fraction << " size_reference " << options.size_reference;
+        << options.attach_distance << " far " << options.far_distance << " " << options.far_fraction
+        << " min area " << options.min_component_area << " fraction " << options.component_fraction
+        << " holes " << options.fill_holes << " " << options.max_hole_fraction << " size_reference "
+        << options.size_reference;
     // Which rules changed something, judged with the reference.
     const SilhouetteOptions scaled = ScaledToImage(options, size);
     if (scaled.median_size > 0 || scaled.open_radius > 0 || scaled.close_radius > 0) {
@@ -323,6 +331,7 @@ TEST(CleanMaskReferenceTest, RandomMasksMatchTheWholeImageReference) {
       plain.size_reference = 0;
       plain.min_component_area = scaled.min_component_area;
       plain.attach_distance = scaled.attach_distance;
+      plain.far_distance = scaled.far_distance;
       if (Differences(ReferenceCleanMask(raw, plain), expected) > 0) ++filtered;
     }
     SilhouetteOptions no_attach = options;
@@ -334,12 +343,19 @@ TEST(CleanMaskReferenceTest, RandomMasksMatchTheWholeImageReference) {
     SilhouetteOptions everything = options;
     everything.min_component_area = 0;
     everything.component_fraction = 1e-9;
+    everything.far_distance = 0;
     if (Differences(ReferenceCleanMask(raw, everything), expected) > 0) ++removed;
+    SilhouetteOptions near_or_far = options;
+    near_or_far.far_distance = 0;
+    if (Differences(ReferenceCleanMask(raw, near_or_far), expected) > 0) ++far;
   }
+  std::printf("changed by: filters %d, attachment %d, holes %d, components %d, far rule %d\n",
+              filtered, attached, filled, removed, far);
   EXPECT_GT(filtered, 20);
   EXPECT_GT(attached, 20);
   EXPECT_GT(filled, 20);
   EXPECT_GT(removed, 20);
+  EXPECT_GT(far, 20);
 }
 
 // Full-size views (1024 x 1024) as the capture's masks are: speckle scattered over the whole

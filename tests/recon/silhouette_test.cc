@@ -222,6 +222,51 @@ TEST_F(SilhouetteTest, LargestComponentRuleRemovesASmallSeparateBlob) {
   EXPECT_EQ(cv::countNonZero(kept(cv::Rect(0, 0, 40, 40))), blob);
 }
 
+// A body cut in two where the clothes match the background (legs a small gap below the
+// torso), and a blob of a third of the body's area far from it, as a change of the light on a
+// glossy floor leaves: the far rule drops the blob and keeps the legs; without it both stay.
+TEST(CleanMaskTest, FarRuleDropsALargeDistantBlobAndKeepsNearParts) {
+  constexpr int kW = 400, kH = 400;
+  cv::Mat raw(kH, kW, CV_8UC1, cv::Scalar(0));
+  const cv::Rect torso(150, 40, 60, 140), legs(155, 190, 50, 120), blob(10, 330, 80, 45);
+  raw(torso).setTo(255);
+  raw(legs).setTo(255);  // 10 px below the torso: beyond attach_distance 5, within far 40
+  raw(blob).setTo(255);  // more than 100 px from both
+  const int body = torso.area() + legs.area();
+  ASSERT_GT(blob.area(), 0.3 * torso.area());
+  ASSERT_LT(blob.area(), 0.5 * torso.area());
+  ASSERT_GT(legs.area(), 0.5 * torso.area());
+  SilhouetteOptions options;
+  options.attach_distance = 5;
+  options.fill_holes = false;
+  // Without the rule the blob is a part (more than component_fraction of the largest).
+  cv::Mat cleaned = CleanMask(raw, options);
+  EXPECT_EQ(cv::countNonZero(cleaned(blob)), blob.area());
+  EXPECT_EQ(cv::countNonZero(cleaned), body + blob.area());
+  options.far_distance = 40;
+  options.far_fraction = 0.5;
+  cleaned = CleanMask(raw, options);
+  EXPECT_EQ(cv::countNonZero(cleaned(blob)), 0);
+  EXPECT_EQ(cv::countNonZero(cleaned), body);
+  // A component of less than far_fraction near the body stays: the legs made smaller.
+  cv::Mat small_legs = raw.clone();
+  small_legs(cv::Rect(legs.x, legs.y + 60, legs.width, legs.height - 60)).setTo(0);
+  ASSERT_LT(legs.width * 60, 0.5 * torso.area());
+  cleaned = CleanMask(small_legs, options);
+  EXPECT_EQ(cv::countNonZero(cleaned), torso.area() + legs.width * 60);
+  // A blob as large as far_fraction of the largest is kept wherever it is.
+  options.far_fraction = 0.3;
+  cleaned = CleanMask(raw, options);
+  EXPECT_EQ(cv::countNonZero(cleaned(blob)), blob.area());
+  // And the rule scales with the view like the other sizes: 40 px at a 4000 px reference is
+  // 4 px on this 400 px image, too short to reach the smaller legs.
+  options.far_fraction = 0.5;
+  options.size_reference = 4000;
+  options.attach_distance = 50;  // 5 px here
+  cleaned = CleanMask(small_legs, options);
+  EXPECT_EQ(cv::countNonZero(cleaned), torso.area());
+}
+
 TEST_F(SilhouetteTest, HolesInsideTheBodyAreFilled) {
   const std::vector<RenderedView> views = RenderFrame(10, 1.0, 0.0);
   for (int c = 0; c < renderer_->num_cameras(); ++c) {
@@ -419,6 +464,12 @@ TEST_F(SilhouetteTest, BadInputsAreErrors) {
   EXPECT_FALSE(SilhouetteFromPlate(plate, plate, bad).ok());
   bad = SilhouetteOptions();
   bad.component_fraction = 1.5;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = SilhouetteOptions();
+  bad.far_fraction = 0;
+  EXPECT_FALSE(bad.Validate().ok());
+  bad = SilhouetteOptions();
+  bad.far_distance = -1;
   EXPECT_FALSE(bad.Validate().ok());
   bad = SilhouetteOptions();
   bad.shadow_min_ratio = 1.0;
