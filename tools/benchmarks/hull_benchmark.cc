@@ -97,6 +97,21 @@ void BM_SilhouettesAndHull(benchmark::State& state) {
   double sil = 0, hull_total = 0, carve = 0, extract = 0, min_iou = 1, faces = 0;
   size_t f = 0, n = 0;
   std::vector<cv::Mat> masks(s.cameras.size());
+  // One frame first, untimed: the hull's first frame allocates its working storage (fresh pages
+  // cost milliseconds a MiB here, see PageFaults), 0.6 s that would otherwise be the single timed
+  // iteration of this benchmark.
+  for (size_t c = 0; c < s.cameras.size(); ++c) {
+    auto m = SilhouetteFromPlate(s.images[0][c], s.plates[c], so);
+    if (!m.ok()) {
+      state.SkipWithError(m.status().ToString().c_str());
+      return;
+    }
+    masks[c] = std::move(*m);
+  }
+  if (auto warm = ComputeVisualHull(s.cameras, masks, o); !warm.ok()) {
+    state.SkipWithError(warm.status().ToString().c_str());
+    return;
+  }
   const double faults0 = PageFaults();
   for (auto _ : state) {
     const size_t frame = f++ % s.images.size();
