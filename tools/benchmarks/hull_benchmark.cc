@@ -97,26 +97,8 @@ void BM_SilhouettesAndHull(benchmark::State& state) {
   double sil = 0, hull_total = 0, carve = 0, extract = 0, min_iou = 1, faces = 0;
   size_t f = 0, n = 0;
   std::vector<cv::Mat> masks(s.cameras.size());
-  // One frame first, untimed: the hull's first frame allocates its working storage (fresh pages
-  // cost milliseconds a MiB here, see PageFaults), 0.6 s that would otherwise be the single timed
-  // iteration of this benchmark.
-  for (size_t c = 0; c < s.cameras.size(); ++c) {
-    auto m = SilhouetteFromPlate(s.images[0][c], s.plates[c], so);
-    if (!m.ok()) {
-      state.SkipWithError(m.status().ToString().c_str());
-      return;
-    }
-    masks[c] = std::move(*m);
-  }
-  if (auto warm = ComputeVisualHull(s.cameras, masks, o); !warm.ok()) {
-    state.SkipWithError(warm.status().ToString().c_str());
-    return;
-  }
-  const double faults0 = PageFaults();
-  for (auto _ : state) {
-    const size_t frame = f++ % s.images.size();
-    const auto t0 = std::chrono::steady_clock::now();
-    // The views in parallel, as the hull stage computes them.
+  // A frame's masks, the views in parallel as the hull stage computes them.
+  auto make_masks = [&](size_t frame) {
     std::vector<Status> errors(s.cameras.size());
 #pragma omp parallel for schedule(dynamic)
     for (int c = 0; c < static_cast<int>(s.cameras.size()); ++c) {
@@ -127,11 +109,25 @@ void BM_SilhouettesAndHull(benchmark::State& state) {
       }
       masks[c] = std::move(*m);
     }
-    for (const Status& e : errors) {
-      if (!e.ok()) {
-        state.SkipWithError(e.ToString().c_str());
-        return;
-      }
+    for (const Status& e : errors) MOCAP_RETURN_IF_ERROR(e);
+    return Status::Ok();
+  };
+  // One frame first, untimed: the hull's first frame allocates its working storage (fresh pages
+  // cost milliseconds a MiB here, see PageFaults), 0.6 s that would otherwise be the single timed
+  // iteration of this benchmark.
+  Status warm = make_masks(0);
+  if (warm.ok()) warm = ComputeVisualHull(s.cameras, masks, o).status();
+  if (!warm.ok()) {
+    state.SkipWithError(warm.ToString().c_str());
+    return;
+  }
+  const double faults0 = PageFaults();
+  for (auto _ : state) {
+    const size_t frame = f++ % s.images.size();
+    const auto t0 = std::chrono::steady_clock::now();
+    if (const Status st = make_masks(frame); !st.ok()) {
+      state.SkipWithError(st.ToString().c_str());
+      return;
     }
     sil += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     auto hull = ComputeVisualHull(s.cameras, masks, o);
