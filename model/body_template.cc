@@ -385,10 +385,14 @@ Template BuildField(const Skeleton& sk, const ShapeParams& s) {
   const double waist_a = EllipseSemiAxis(P::kWaistGirth * H * s.waist_girth, 0.66);
   const double chest_a = EllipseSemiAxis(P::kChestGirth * H * s.chest_girth, 0.74);
   const double hip_b = 0.72 * hip_a, waist_b = 0.66 * waist_a, chest_b = 0.74 * chest_a;
-  const double z_waist = z_pelvis + 0.75 * (z_spine - z_pelvis);
+  // The surface's levels are fixed proportions of the trunk, apart from the joints (which sit
+  // higher, at the spine's bends).
+  const double torso = H * s.torso_length;
+  const double z_waist = z_pelvis + (P::kWaistLevel - P::kPelvisHeight) * torso;
+  const double z_chest_level = z_pelvis + (P::kChestLevel - P::kPelvisHeight) * torso;
   // The loft ends at the armpits; above, a half-ellipsoid domes the upper chest and back up to
   // the base of the neck, and the shoulder-top capsules and deltoids make the shoulder line.
-  const double z_top = z_chest + 0.55 * (z_shoulder - z_chest);
+  const double z_top = z_chest_level + 0.55 * (z_shoulder - z_chest_level);
   // At the armpits the trunk is at least 90% as wide as the gleno-humeral centres, so that wide
   // shoulders stay joined to it below the shoulder-top capsules rather than leaving a tunnel.
   const double shoulder_x = J("left_shoulder").x();
@@ -396,7 +400,7 @@ Template BuildField(const Skeleton& sk, const ShapeParams& s) {
   Loft loft;
   loft.z_lo = z_hip;
   loft.z_hi = z_top;
-  const std::vector<double> zs = {z_hip, z_waist, z_chest, z_top};
+  const std::vector<double> zs = {z_hip, z_waist, z_chest_level, z_top};
   loft.a = MonotoneCurve(zs, {hip_a, waist_a, chest_a, top_a});
   loft.b = MonotoneCurve(zs, {hip_b, waist_b, chest_b, top_b});
   loft.yc = MonotoneCurve(zs, {0.010 * H, 0.002 * H, -0.008 * H, -0.006 * H});

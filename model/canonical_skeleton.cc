@@ -104,7 +104,10 @@ Skeleton MakeCanonicalSkeleton(const ShapeParams& s) {
   const double hip_z = ankle_z + (thigh + shank) * std::cos(kRestLegAngle);
   const double torso = H * s.torso_length;
   const double pelvis_z = hip_z + (P::kPelvisHeight - P::kHipHeight) * H * s.hip_width;
-  const Vec3 pelvis(0, 0, pelvis_z);
+  const Vec3 pelvis(0, P::kPelvisBack * H * s.hip_girth, pelvis_z);
+  const double spine_y = P::kSpineBack * H * s.waist_girth;
+  const double chest_y = P::kChestBack * H * s.chest_girth;
+  const double neck_y = P::kNeckBack * H * s.neck_girth;
 
   Skeleton sk;
   const std::vector<std::string> ball3 = {"flexion", "lateral_bend", "twist"};
@@ -119,16 +122,18 @@ Skeleton MakeCanonicalSkeleton(const ShapeParams& s) {
   // Spine: +X flexes forward (the top moves towards -Y).
   const std::vector<Vec3> spine_axes = {Vec3::UnitX(), Vec3::UnitY(), Vec3::UnitZ()};
   const int spine_j = sk.AddJoint(
-      MakeJoint("spine", pelvis_j, Vec3(0, 0, (P::kSpineHeight - P::kPelvisHeight) * torso),
+      MakeJoint("spine", pelvis_j,
+                Vec3(0, spine_y - pelvis.y(), (P::kSpineHeight - P::kPelvisHeight) * torso),
                 JointType::kBall, spine_axes, ball3, {-30, -30, -35}, {50, 30, 35}));
-  const int chest_j = sk.AddJoint(
-      MakeJoint("chest", spine_j, Vec3(0, 0, (P::kChestHeight - P::kSpineHeight) * torso),
-                JointType::kBall, spine_axes, ball3, {-25, -25, -30}, {40, 25, 30}));
-  const int neck_j =
-      sk.AddJoint(MakeJoint("neck", chest_j, Vec3(0, 0, (P::kNeckHeight - P::kChestHeight) * torso),
-                            JointType::kBall, spine_axes, ball3, {-50, -40, -70}, {60, 40, 70}));
+  const int chest_j = sk.AddJoint(MakeJoint(
+      "chest", spine_j, Vec3(0, chest_y - spine_y, (P::kChestHeight - P::kSpineHeight) * torso),
+      JointType::kBall, spine_axes, ball3, {-25, -25, -30}, {40, 25, 30}));
+  const int neck_j = sk.AddJoint(MakeJoint(
+      "neck", chest_j, Vec3(0, neck_y - chest_y, (P::kNeckHeight - P::kChestHeight) * torso),
+      JointType::kBall, spine_axes, ball3, {-50, -40, -70}, {60, 40, 70}));
+  // The head's centre is above the hip-joint line again.
   const int head_j = sk.AddJoint(MakeJoint(
-      "head", neck_j, Vec3(0, 0, (P::kHeadCentreHeight - P::kNeckHeight) * H * s.neck_length),
+      "head", neck_j, Vec3(0, -neck_y, (P::kHeadCentreHeight - P::kNeckHeight) * H * s.neck_length),
       JointType::kBall, spine_axes, ball3, {-30, -20, -20}, {30, 20, 20}));
   sk.AddSite({"head_top", head_j, Vec3(0, 0, (1.0 - P::kHeadCentreHeight) * H * s.head_size)});
 
@@ -137,7 +142,8 @@ Skeleton MakeCanonicalSkeleton(const ShapeParams& s) {
     const bool right = side == 1;
     const double sx = right ? -1.0 : 1.0;
     const std::string p = right ? "right_" : "left_";
-    const Vec3 clav_pos(sx * P::kClavicleLateral * H * s.shoulder_width, 0,
+    const Vec3 clav_pos(sx * P::kClavicleLateral * H * s.shoulder_width,
+                        -P::kClavicleForward * H * s.chest_girth,
                         chest_pos.z() + (P::kClavicleHeight - P::kChestHeight) * torso);
     const Vec3 shoulder_pos(sx * P::kShoulderLateral * H * s.shoulder_width, 0,
                             chest_pos.z() + (P::kShoulderHeight - P::kChestHeight) * torso);

@@ -59,11 +59,24 @@ struct ShapeParams {
 // Girths are rounded means of adult anthropometric surveys (ANSUR II, 2012) scaled to H.
 struct ShapeProportions {
   static constexpr double kPelvisHeight = 0.560;
-  static constexpr double kSpineHeight = 0.640;
-  static constexpr double kChestHeight = 0.720;
+  static constexpr double kSpineHeight = 0.672;
+  static constexpr double kChestHeight = 0.756;
   static constexpr double kNeckHeight = 0.830;
   static constexpr double kHeadCentreHeight = 0.935;
-  static constexpr double kClavicleHeight = 0.815;
+  static constexpr double kClavicleHeight = 0.803;
+  // The trunk's joints lie in the spine, behind the line of the hip joints (+Y, the body facing
+  // -Y), and the clavicles turn at the sternum, in front of it: depths as fractions of H, each
+  // scaled with the girth around it (pelvis: hips; spine: waist; chest and clavicles: chest;
+  // neck: neck), so that a thicker trunk keeps them inside. They follow the CMU rig (the motions'
+  // source, and the MakeHuman rig's layout).
+  static constexpr double kPelvisBack = 0.025;
+  static constexpr double kSpineBack = 0.026;
+  static constexpr double kChestBack = 0.013;
+  static constexpr double kNeckBack = 0.0075;
+  static constexpr double kClavicleForward = 0.030;
+  // Levels of the trunk's surface (not joints): the waist and the chest girths.
+  static constexpr double kWaistLevel = 0.620;
+  static constexpr double kChestLevel = 0.720;
   static constexpr double kClavicleLateral = 0.020;
   static constexpr double kShoulderHeight = 0.803;
   static constexpr double kShoulderLateral = 0.1095;

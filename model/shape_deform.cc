@@ -123,19 +123,25 @@ EndScale ByMeasure(Measure m) { return {m, ""}; }
 EndScale ByLength(const std::string& joint) { return {kStature, joint}; }
 
 std::vector<BoneSpec> CanonicalBoneSpecs() {
-  // The trunk's levels follow body_template.cc: hips below the pelvis joint, the waist 3/4 of
-  // the way up to the spine joint, the chest at the chest joint.
+  // The trunk's levels follow body_template.cc: hips below the pelvis joint, the waist and the
+  // chest at their own heights, which lie between the joints (the levels' t along a bone may be
+  // outside [0, 1]: the girth changes linearly with height from the waist to the chest).
+  const double pelvis_to_spine = P::kSpineHeight - P::kPelvisHeight;
+  const double spine_to_chest = P::kChestHeight - P::kSpineHeight;
+  const double waist_on_pelvis = (P::kWaistLevel - P::kPelvisHeight) / pelvis_to_spine;
+  const double waist_on_spine = (P::kWaistLevel - P::kSpineHeight) / spine_to_chest;
+  const double chest_on_spine = (P::kChestLevel - P::kSpineHeight) / spine_to_chest;
   std::vector<BoneSpec> b = {
       {"pelvis",
        "spine",
        "",
-       {{0.0, kHipGirth}, {0.75, kWaistGirth}},
+       {{0.0, kHipGirth}, {waist_on_pelvis, kWaistGirth}},
        ByMeasure(kStature),
        ByLength("spine")},
       {"spine",
        "chest",
        "",
-       {{0.0, kWaistGirth}, {1.0, kChestGirth}},
+       {{waist_on_spine, kWaistGirth}, {chest_on_spine, kChestGirth}},
        ByLength("pelvis"),
        ByLength("chest")},
       {"chest", "neck", "", {{0.0, kChestGirth}}, ByLength("spine"), ByLength("neck")},

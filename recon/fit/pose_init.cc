@@ -97,14 +97,17 @@ Eigen::VectorXd ClampToLimits(const Skeleton& skeleton, Eigen::VectorXd q) {
   return q;
 }
 
-// Moves the root so that the pelvis stands above `centre` (x, y) with the body's lowest vertex
-// at `floor_z`.
+// Moves the root so that the posed surface's mean vertex stands above `centre` (x, y: the
+// hull's mean vertex) with the body's lowest vertex at `floor_z`. (The pelvis joint lies behind
+// the body's centre, by a distance that turns with the heading.)
 void StandOn(const BodyModel& model, const Vec3& centre, double floor_z, Eigen::VectorXd* q) {
-  const Vec3 rest = model.skeleton.RestPosition(0);
-  (*q)[0] = centre.x() - rest.x();
-  (*q)[1] = centre.y() - rest.y();
+  (*q)[0] = 0;
+  (*q)[1] = 0;
   (*q)[2] = 0;
   const Points3 v = model.PosedVertices(*q);
+  const Vec3 mean = v.colwise().mean().transpose();
+  (*q)[0] = centre.x() - mean.x();
+  (*q)[1] = centre.y() - mean.y();
   (*q)[2] = floor_z - v.col(2).minCoeff();
 }
 

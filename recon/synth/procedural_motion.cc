@@ -42,6 +42,7 @@ Result<std::vector<Eigen::VectorXd>> MakeProceduralMotion(const Skeleton& sk,
     return -1;
   };
   const int i_yaw = dof("pelvis", "yaw");
+  const Vec3 pelvis_rest = sk.RestPosition(0);
   std::vector<int> sole_sites;
   for (const char* s : {"left_heel", "left_toe_tip", "right_heel", "right_toe_tip"}) {
     sole_sites.push_back(sk.FindSite(s));
@@ -59,8 +60,9 @@ Result<std::vector<Eigen::VectorXd>> MakeProceduralMotion(const Skeleton& sk,
     // (-sin a, cos a), so y = a + pi.
     const double a = o.circle_radius > 0 ? o.walk_speed * t / o.circle_radius : 0.0;
     const double yaw = a + kPi;
-    q[0] = o.circle_radius * std::cos(a);
-    q[1] = o.circle_radius * std::sin(a);
+    // The root's translation moves the pelvis from its rest place (behind the hip joints).
+    q[0] = o.circle_radius * std::cos(a) - pelvis_rest.x();
+    q[1] = o.circle_radius * std::sin(a) - pelvis_rest.y();
     q[i_yaw] = yaw;
     const double phi = 2 * kPi * t / o.gait_period;
     for (int side = 0; side < 2; ++side) {

@@ -282,12 +282,12 @@ TEST_P(TemplateBodyTest, ProportionsFollowTheSkeletonAndShape) {
   // girths differ from the default, so a multiplier applied wrongly or not at all fails. At the
   // hip joints' height the thighs' tops bulge through the hips of thin shapes (7% for
   // tall_thin), hence 10% there.
-  const double z_chest = sk.RestPosition(sk.Find("chest")).z();
+  // The girths' levels are proportions of the trunk, above the pelvis joint.
   const double z_pelvis = sk.RestPosition(sk.Find("pelvis")).z();
-  const double z_spine = sk.RestPosition(sk.Find("spine")).z();
+  const double torso = H * s.torso_length;
   const double z_hip = sk.RestPosition(sk.Find("left_hip")).z();
-  const Slice chest = SliceAt(m, z_chest);
-  const Slice waist = SliceAt(m, z_pelvis + 0.75 * (z_spine - z_pelvis));
+  const Slice chest = SliceAt(m, z_pelvis + (P::kChestLevel - P::kPelvisHeight) * torso);
+  const Slice waist = SliceAt(m, z_pelvis + (P::kWaistLevel - P::kPelvisHeight) * torso);
   const Slice hips = SliceAt(m, z_hip);
   const std::vector<Vec3>* chest_loop = TrunkLoop(chest, 0.0);
   const std::vector<Vec3>* waist_loop = TrunkLoop(waist, 0.0);

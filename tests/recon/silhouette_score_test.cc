@@ -505,11 +505,14 @@ TEST_F(BodyScoreTest, RasterAndEmbreeMasksAgree) {
       EXPECT_NEAR(sa.mean_iou, sb.mean_iou, 1e-3);
     }
   }
-  // The full-resolution model mask is the mesh rasteriser's silhouette.
+  // The full-resolution model mask is the mesh rasteriser's silhouette, up to pixel centres
+  // within rounding of an edge, which the two rasterisers may decide differently: isolated
+  // pixels on the outline. Measured: 2 on the earlier template, 3 on the current one (single
+  // outline pixels, 4 or 5 of their 8 neighbours inside), of about 5,900.
   const TriMesh mesh = Posed(scene_->truth);
   const cv::Mat reference = RasteriseSilhouette(scene_->cameras[2], mesh);
   const cv::Mat mine = RenderModelMask(no_cull, 2, mesh, ScoreResolution::kFull);
-  EXPECT_LE(cv::countNonZero(reference != mine), 2);
+  EXPECT_LE(cv::countNonZero(reference != mine), 4);
 }
 
 TEST_F(BodyScoreTest, ConcurrentCallsGiveTheSequentialResults) {
