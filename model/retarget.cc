@@ -820,8 +820,10 @@ Result<RetargetResult> RetargetBvh(const BvhMotion& source, const Skeleton& targ
       src_rot[f][i] = level * src_rot[f][i];
     }
   }
+  // Set below, from the planted frames.
+  double ankle_lift = 0.0;
   auto to_target = [&](const Vec3& w) {
-    return Vec3(s * w.x(), s * w.y(), s * w.z() + target_sole);
+    return Vec3(s * w.x(), s * w.y(), s * w.z() + target_sole + ankle_lift);
   };
   // Contact weights: the speed weight times a height weight, 1 up to 0.08 leg lengths above
   // the floor and 0 from 0.16 (a foot held still in the air is not on the floor).
@@ -832,6 +834,27 @@ Result<RetargetResult> RetargetBvh(const BvhMotion& source, const Skeleton& targ
       const double h = src[f][lowest_node[f][side]].z() / leg;
       contact[f][side] = speed_weight[f][side] * std::clamp(2.0 - h / 0.08, 0.0, 1.0);
     }
+  }
+  // How high the ankle stands above the sole is anatomy too: CMU's ankle joints sit lower above
+  // the floor, scaled, than MakeHuman's. The floor maps to the target's sole raised by the
+  // target's rest ankle height above it less the source's planted ankle height (median over the
+  // fully planted frames, scaled; the mean of the feet that have 5 or more), so that a planted
+  // foot's ankle lands where the target's flat foot has it.
+  {
+    double sum = 0.0;
+    int feet = 0;
+    for (int side = 0; side < 2; ++side) {
+      const int a = ankle_node[side];
+      std::vector<double> heights;
+      for (int f = 0; f < nf; ++f) {
+        if (contact[f][side] >= 1.0) heights.push_back(src[f][a].z());
+      }
+      if (heights.size() < 5) continue;
+      sum += (tgt_rest[a].z() - target_sole) - s * Percentile(heights, 50.0);
+      ++feet;
+    }
+    if (feet > 0) ankle_lift = sum / feet;
+    result.ankle_lift = ankle_lift;
   }
 
   // Terms.
@@ -846,9 +869,14 @@ Result<RetargetResult> RetargetBvh(const BvhMotion& source, const Skeleton& targ
     terms.push_back(anchor);
   }
   const double tiny = 1e-6 * source_leg;
+  // The ankles' segments (ankle to toe) are always turned: both rests stand flat on the floor,
+  // but where the toe joint sits above the sole is anatomy (CMU's toe joint a little below the
+  // ankle, MakeHuman's ball of the foot near the floor). Copying the source's direction would
+  // stand the target on its heels with its toes raised.
   auto turned = [&](int node) {
     const Node& m = nodes[node];
     if (m.t.site >= 0) return false;
+    if (node == ankle_node[0] || node == ankle_node[1]) return true;
     const std::string& name = target.joint(m.t.joint).name;
     return std::find(options.turned_segments.begin(), options.turned_segments.end(), name) !=
            options.turned_segments.end();

@@ -3,14 +3,18 @@
 // Method. The source's joint and End Site positions are evaluated from the file
 // (BvhGlobalTransforms), rotated into our Z-up world and scaled by the ratio of the target's
 // leg length to the source's (hip to ankle along the chain, left and right summed), about the
-// source's floor: a source height z above the floor becomes scale * z + target sole height,
-// where the target sole height is the lowest of the mapped foot points (ankle, toe, End Sites
-// below the ankles) in the target's rest pose. The source floor is a plane fitted to each
-// foot's lowest mapped point in the frames where that point is planted (a capture's floor may
-// be tilted in its world by a fraction of a degree, which over a walk of several metres is
-// centimetres), the source being turned about a horizontal axis to level it; without planted
-// frames it is a low percentile of the lowest foot point. Horizontally the scaled positions are
-// kept, and so is the heading: the target walks the actor's path, scaled like its legs.
+// source's floor: a source height z above the floor becomes scale * z + target sole height +
+// ankle lift, where the target sole height is the lowest of the mapped foot points (ankle, toe,
+// End Sites below the ankles) in the target's rest pose, and the ankle lift is the target's rest
+// ankle height above that sole less the source's ankle height in its planted frames (median,
+// scaled): how high an ankle stands above the sole is anatomy (CMU's ankle joints sit lower,
+// scaled, than MakeHuman's), and a planted foot must stand flat on the target's sole. The source
+// floor is a plane fitted to each foot's lowest mapped point in the frames where that point is
+// planted (a capture's floor may be tilted in its world by a fraction of a degree, which over a
+// walk of several metres is centimetres), the source being turned about a horizontal axis to level
+// it; without planted frames it is a low percentile of the lowest foot point. Horizontally the
+// scaled positions are kept, and so is the heading: the target walks the actor's path, scaled like
+// its legs.
 //
 // Each frame is then solved for the target pose q by damped least squares (Levenberg–Marquardt
 // on the analytic PointJacobian of model/kinematics.h, joint limits by projection with the dofs
@@ -25,14 +29,18 @@
 //                   or any other rest pose, does not matter, only its motion), or
 //                 R_m' * rest vector  otherwise (a branching segment such as the pelvis or the
 //                   chest, a source segment of zero length, or one of
-//                   RetargetOptions::turned_segments): the target's own rest vector turned by
-//                   the source joint's world rotation R_m', because both skeletons' rests agree
-//                   on the trunk (upright, facing forwards) but not on its shape;
+//                   RetargetOptions::turned_segments, or a foot from its ankle): the target's
+//                   own rest vector turned by the source joint's world rotation R_m', because
+//                   both skeletons' rests agree on the trunk (upright, facing forwards) and on
+//                   the feet (flat on the floor) but not on their shape (the toe joint of CMU's
+//                   rigs sits a little below the ankle, MakeHuman's near the sole: copying the
+//                   direction would stand the target on its heels, its toes raised);
 //   orientation for every mapped ball or free joint, its world rotation near R_m' * Q_m, where
 //               Q_m turns the target's rest direction to its one mapped child onto the source's
-//               (identity for branching joints), lever 0.1 m: this fixes the twists positions
-//               leave free (head yaw, a straight limb's roll) and weighs little otherwise; for
-//               the ankles only the up axis, so that the feet do not roll onto their edges;
+//               (identity for branching joints and turned segments), lever 0.1 m: this fixes the
+//               twists positions leave free (head yaw, a straight limb's roll) and weighs little
+//               otherwise; for the ankles only the up axis, so that the feet do not roll onto their
+//               edges;
 //   floor       no sole point (joints below the ankle, sites on the ankle and below) lower than
 //               its rest height; and, for a planted foot (the source foot's lowest point slow
 //               and near the floor), the sole point lowest in a first solve without this term
@@ -144,8 +152,11 @@ struct RetargetResult {
   // z = source_floor + source_floor_slope . (x, y).
   double source_floor = 0.0;
   Eigen::Vector2d source_floor_slope = Eigen::Vector2d::Zero();
-  double target_sole = 0.0;  // the target's rest sole height (m), where the floor maps to
-  BvhJointMap joint_map;     // the map that was used
+  double target_sole = 0.0;  // the target's rest sole height (m)
+  // The floor maps to target_sole + ankle_lift (m): the target's rest ankle height above its
+  // sole less the source's planted ankle height, scaled (see the top; 0 without planted frames).
+  double ankle_lift = 0.0;
+  BvhJointMap joint_map;                   // the map that was used
   BvhNaming naming = BvhNaming::kUnknown;  // the source's detected naming
 };
 

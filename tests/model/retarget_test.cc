@@ -121,7 +121,7 @@ TEST(Retarget, OntoItsOwnSkeletonReproducesTheMotion) {
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   EXPECT_EQ(r->joint_map.size(), static_cast<size_t>(m->num_joints() + 7));
   EXPECT_NEAR(r->scale, 0.0564, 1e-12);
-  const double shift = r->target_sole - r->scale * r->source_floor;
+  const double shift = r->target_sole + r->ankle_lift - r->scale * r->source_floor;
   double worst = 0.0;
   for (int f = 0; f < m->num_frames(); ++f) {
     const KinematicState a = ForwardKinematics(own->skeleton, own->poses[f]);
@@ -277,20 +277,23 @@ TEST(Retarget, AllThreeFilesOntoTheTemplate) {
     for (double h : feet.contact_heights) abs_heights.push_back(std::abs(h));
     std::cout << "[ measured ] " << file << ": naming " << BvhNamingName(r->naming) << ", scale "
               << r->scale << " m/unit, floor slope " << r->source_floor_slope.norm()
-              << ", residual mean " << Mean(r->residual) * 1000 << " mm max "
-              << Max(r->residual) * 1000 << " mm, heading error mean "
-              << Mean(heading_error) * 180 / kPi << " deg max " << Max(heading_error) * 180 / kPi
-              << " deg, hips path error max " << worst_path * 1000 << " mm, contact frames "
-              << feet.contact_heights.size() << " foot height mean "
+              << ", ankle lift " << r->ankle_lift * 100 << " cm, residual mean "
+              << Mean(r->residual) * 1000 << " mm max " << Max(r->residual) * 1000
+              << " mm, heading error mean " << Mean(heading_error) * 180 / kPi << " deg max "
+              << Max(heading_error) * 180 / kPi << " deg, hips path error max " << worst_path * 1000
+              << " mm, contact frames " << feet.contact_heights.size() << " foot height mean "
               << Mean(feet.contact_heights) * 100 << " cm max |h| " << Max(abs_heights) * 100
               << " cm\n";
     // The pelvis's heading follows the hips' to a few degrees (the template's pelvis is also
     // pulled by its hips and spine, which the actor's skeleton places differently).
     EXPECT_LT(Mean(heading_error), Deg(5)) << file;
     EXPECT_LT(Max(heading_error), Deg(20)) << file;
-    // The hips' midpoint is the anchor: off by at most a centimetre or two where the legs cannot
-    // reach (the horizontal leveling of a tilted floor moves it by under a millimetre).
-    EXPECT_LT(worst_path, 0.03) << file;
+    // The hips' midpoint is the anchor: off by at most a centimetre or three where the legs
+    // cannot reach (the horizontal leveling of a tilted floor moves it by under a millimetre).
+    // Measured: 24.6, 30.6 and 24.6 mm. The bound was 3 cm at 28.9 mm for 131_01 before the
+    // feet were turned flat onto the target's sole with the ankles at its height, which holds
+    // the legs a little shorter where they stretch.
+    EXPECT_LT(worst_path, 0.035) << file;
     // The mean residual: what proportions (CMU's thigh is 43% of its leg, the template's 50%),
     // hinge knees and elbows and the limits leave; 1.5 cm is about a tenth of a segment.
     EXPECT_LT(Mean(r->residual), 0.015) << file;
