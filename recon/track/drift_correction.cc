@@ -26,8 +26,8 @@ Status DriftCorrectionOptions::Validate() const {
     return InvalidArgument("drift correction: place_weight " + FormatNumber(place_weight) +
                            " must be finite and >= 0");
   }
-  if (!(max_root_shift > 0) || !std::isfinite(max_root_shift)) {
-    return InvalidArgument("drift correction: max_root_shift " + FormatNumber(max_root_shift) +
+  if (!(max_body_shift > 0) || !std::isfinite(max_body_shift)) {
+    return InvalidArgument("drift correction: max_body_shift " + FormatNumber(max_body_shift) +
                            " must be finite and > 0");
   }
   if (!(tolerance >= 0) || !std::isfinite(tolerance)) {
@@ -333,16 +333,32 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
     }
     if (!accepted) break;  // no step lowers the cost: at its minimum to working precision
   }
-  // The root's shift from the ramp: a solve that moves the whole body to hold a foot is
-  // replaced by the ramp.
-  for (int i = 0; i < m; ++i) {
-    const Eigen::Vector3d at = ForwardKinematics(sk, result.q[i]).JointPosition(0);
-    const Eigen::Vector3d ramp_at = ForwardKinematics(sk, ramp[i]).JointPosition(0);
-    if ((at - ramp_at).norm() > options.max_root_shift) {
-      result.q = ramp;
-      result.ramp = true;
-      pose_all(result.q);
-      break;
+  // The body's shift from the ramp: a solve that holds a foot by moving the rest of the body is
+  // replaced by the ramp. Free to move: the joints on the way from the root to a held point
+  // (the held legs), which absorb the feet's corrections. Guarded: the root and every other
+  // joint (trunk, head, arms, a free leg).
+  std::vector<bool> leg(sk.num_joints(), false);
+  for (const Row& row : rows) {
+    if (row.vertex < 0) continue;
+    for (int k = 0; k < kMaxInfluences; ++k) {
+      const int j = body.weights.joints(row.vertex, k);
+      if (j < 0 || !(body.weights.weights(row.vertex, k) > 0)) continue;
+      for (int a = 1; a < sk.num_joints(); ++a) {
+        if (sk.IsAncestorOrSelf(a, j)) leg[a] = true;
+      }
+    }
+  }
+  for (int i = 0; i < m && !result.ramp; ++i) {
+    const KinematicState solved = ForwardKinematics(sk, result.q[i]);
+    const KinematicState ramped = ForwardKinematics(sk, ramp[i]);
+    for (int j = 0; j < sk.num_joints(); ++j) {
+      if (leg[j]) continue;
+      if ((solved.JointPosition(j) - ramped.JointPosition(j)).norm() > options.max_body_shift) {
+        result.q = ramp;
+        result.ramp = true;
+        pose_all(result.q);
+        break;
+      }
     }
   }
   for (const Row& row : rows) {

@@ -59,11 +59,13 @@ struct DriftCorrectionOptions {
   int iterations = 20;  // Levenberg-Marquardt iterations (re-linearised), >= 1; default 20
   // Stop when no correction changed by more than this in an iteration (rad or m); 1e-6.
   double tolerance = 1e-6;
-  // A solve that holds the feet only by moving the whole body, its root (pelvis) joint further
-  // than this from where the ramp puts it in some frame (m), is not taken: the ramp is, and
-  // the feet move with it. This happens when the key pose's legs differ from the tracked ones
-  // beyond what the joint limits let the held feet absorb. > 0; default 0.05.
-  double max_root_shift = 0.05;
+  // A solve that holds the feet by moving the rest of the body, the root (pelvis) or any joint
+  // off the held legs (trunk, head, arms, a free leg) further than this from where the ramp
+  // puts it in some frame (m), is not taken: the ramp is, and the feet move with it. This
+  // happens when the key pose's legs differ from the tracked ones beyond what the joint limits
+  // let the held feet absorb, or when its feet stand elsewhere. The joints from the root to a
+  // held point may move further. > 0; default 0.05.
+  double max_body_shift = 0.05;
 
   Status Validate() const;
 };
@@ -75,7 +77,7 @@ struct DriftCorrectionResult {
   double max_anchor_residual = 0;
   double max_slide = 0;
   int iterations = 0;  // Levenberg-Marquardt iterations taken
-  bool ramp = false;   // the solve was not taken (max_root_shift): q is the plain ramp
+  bool ramp = false;   // the solve was not taken (max_body_shift): q is the plain ramp
 };
 
 // Corrects the `window` frames' poses, the key frame after them to be moved by

@@ -106,7 +106,7 @@ struct TrackFrameReport {
   // correction was spread over (0 otherwise).
   int drift_window = 0;
   // The window's batch solve would have held the feet only by moving the whole body, so its
-  // plain ramp was taken instead (recon/track/drift_correction.h, max_root_shift).
+  // plain ramp was taken instead (recon/track/drift_correction.h, max_body_shift).
   bool drift_ramp = false;
   // Its agreement was poor after the usual passes, and solving again with rescue_passes bettered
   // it (the pose kept is that solve's).

@@ -361,7 +361,7 @@ TEST(DriftCorrectionTest, HoldingAFootByMovingTheWholeBodyFallsBackToTheRamp) {
   AddDof(sk, &s.end_correction, "left_knee.flexion", Deg(50));
   AddDof(sk, &s.end_correction, "left_hip.flexion", Deg(-25));
   DriftCorrectionOptions unguarded;
-  unguarded.max_root_shift = 1e9;
+  unguarded.max_body_shift = 1e9;
   auto free = CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, unguarded);
   ASSERT_TRUE(free.ok()) << free.status().ToString();
   auto root_shift = [&](const DriftCorrectionResult& r) {
@@ -380,7 +380,7 @@ TEST(DriftCorrectionTest, HoldingAFootByMovingTheWholeBodyFallsBackToTheRamp) {
   std::printf("unguarded solve: root moved %.1f mm from the ramp; guarded: %.1f mm (ramp %d)\n",
               1000 * root_shift(*free), 1000 * root_shift(*r), r->ramp ? 1 : 0);
   // The scenario is one the unguarded solve meets by moving the body.
-  ASSERT_GT(root_shift(*free), DriftCorrectionOptions().max_root_shift);
+  ASSERT_GT(root_shift(*free), DriftCorrectionOptions().max_body_shift);
   EXPECT_FALSE(free->ramp);
   EXPECT_TRUE(r->ramp);
   EXPECT_LE(root_shift(*r), 1e-9);
@@ -419,9 +419,9 @@ TEST(DriftCorrectionTest, BadInputIsAClearError) {
   ExpectError(CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, o).status(),
               {"anchor_weight"}, "zero weight");
   DriftCorrectionOptions no_shift;
-  no_shift.max_root_shift = 0;
+  no_shift.max_body_shift = 0;
   ExpectError(CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, no_shift).status(),
-              {"max_root_shift"}, "zero root shift");
+              {"max_body_shift"}, "zero body shift");
   ExpectError(CorrectDrift(s.body, s.window, s.end_correction, Eigen::Vector3d(0, 0, 0.5)).status(),
               {"floor normal"}, "short floor normal");
   {
