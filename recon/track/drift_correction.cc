@@ -26,6 +26,10 @@ Status DriftCorrectionOptions::Validate() const {
     return InvalidArgument("drift correction: place_weight " + FormatNumber(place_weight) +
                            " must be finite and >= 0");
   }
+  if (!(body_weight >= 0) || !std::isfinite(body_weight)) {
+    return InvalidArgument("drift correction: body_weight " + FormatNumber(body_weight) +
+                           " must be finite and >= 0");
+  }
   if (!(max_body_shift > 0) || !std::isfinite(max_body_shift)) {
     return InvalidArgument("drift correction: max_body_shift " + FormatNumber(max_body_shift) +
                            " must be finite and > 0");
@@ -219,10 +223,36 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
     }
   }
 
+  // The joints free to hold the feet: those on the way from the root to a held point (the held
+  // legs), which absorb the feet's corrections. The root and every other joint (trunk, head,
+  // arms, a free leg) are held near the ramp (body_weight) and guarded (max_body_shift).
+  std::vector<bool> leg(sk.num_joints(), false);
+  for (const Row& row : rows) {
+    if (row.vertex < 0) continue;
+    for (int k = 0; k < kMaxInfluences; ++k) {
+      const int j = body.weights.joints(row.vertex, k);
+      if (j < 0 || !(body.weights.weights(row.vertex, k) > 0)) continue;
+      for (int a = 1; a < sk.num_joints(); ++a) {
+        if (sk.IsAncestorOrSelf(a, j)) leg[a] = true;
+      }
+    }
+  }
   const Eigen::VectorXd s = MovedShare(body);
+  // Per dof, the weight of its correction's departure from the ramp: body_weight times its share
+  // for the dofs off the held legs, 0 on them.
+  Eigen::VectorXd body_prior = Eigen::VectorXd::Zero(n);
+  for (int j = 0; j < sk.num_joints(); ++j) {
+    for (int k = 0; k < sk.dof_count(j); ++k) {
+      const int d = sk.dof_offset(j) + k;
+      if (!leg[j]) body_prior[d] = options.body_weight * s[d];
+    }
+  }
+  std::vector<Eigen::VectorXd> ramp_c(m);  // the ramp's corrections (within the limits)
+  for (int i = 0; i < m; ++i) ramp_c[i] = ramp[i] - window[i].q;
   auto smooth_cost = [&](const std::vector<Eigen::VectorXd>& cc) {
     double e = cc[0].cwiseAbs2().dot(s) + (end_correction - cc[m - 1]).cwiseAbs2().dot(s);
     for (int i = 0; i + 1 < m; ++i) e += (cc[i + 1] - cc[i]).cwiseAbs2().dot(s);
+    for (int i = 0; i < m; ++i) e += (cc[i] - ramp_c[i]).cwiseAbs2().dot(body_prior);
     return e;
   };
   auto weight = [&](const Row& row) {
@@ -247,7 +277,8 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
     for (int i = 0; i < m; ++i) {
       const Eigen::VectorXd prev = i > 0 ? c[i - 1] : Eigen::VectorXd::Zero(n);
       const Eigen::VectorXd next = i + 1 < m ? c[i + 1] : end_correction;
-      grad.segment(i * n, n) = s.cwiseProduct(2 * c[i] - prev - next);
+      grad.segment(i * n, n) =
+          s.cwiseProduct(2 * c[i] - prev - next) + body_prior.cwiseProduct(c[i] - ramp_c[i]);
     }
     // Gauss-Newton blocks of the rows, keyed by (frame, frame).
     std::map<std::pair<int, int>, Eigen::MatrixXd> blocks;
@@ -289,7 +320,7 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
     // Marquardt's damping: lambda times the normal matrix's own diagonal, so that it acts on
     // the anchor rows' scale (1e5 per m^2) as on the smoothness's (the dofs' shares).
     Eigen::VectorXd diagonal(N);
-    for (int row = 0; row < N; ++row) diagonal[row] = 2.0 * s[row % n];
+    for (int row = 0; row < N; ++row) diagonal[row] = 2.0 * s[row % n] + body_prior[row % n];
     for (const auto& [ab, H] : blocks) {
       if (ab.first == ab.second) diagonal.segment(ab.first * n, n) += H.diagonal();
     }
@@ -297,7 +328,8 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
     for (int attempt = 0; attempt < 10 && !accepted; ++attempt) {
       std::vector<Eigen::Triplet<double>> triplets = base;
       for (int row = 0; row < N; ++row)
-        triplets.emplace_back(row, row, 2.0 * s[row % n] + lambda * diagonal[row]);
+        triplets.emplace_back(row, row,
+                              2.0 * s[row % n] + body_prior[row % n] + lambda * diagonal[row]);
       Eigen::SparseMatrix<double> A(N, N);
       A.setFromTriplets(triplets.begin(), triplets.end());
       Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(A);
@@ -334,20 +366,7 @@ Result<DriftCorrectionResult> CorrectDrift(const BodyModel& body,
     if (!accepted) break;  // no step lowers the cost: at its minimum to working precision
   }
   // The body's shift from the ramp: a solve that holds a foot by moving the rest of the body is
-  // replaced by the ramp. Free to move: the joints on the way from the root to a held point
-  // (the held legs), which absorb the feet's corrections. Guarded: the root and every other
-  // joint (trunk, head, arms, a free leg).
-  std::vector<bool> leg(sk.num_joints(), false);
-  for (const Row& row : rows) {
-    if (row.vertex < 0) continue;
-    for (int k = 0; k < kMaxInfluences; ++k) {
-      const int j = body.weights.joints(row.vertex, k);
-      if (j < 0 || !(body.weights.weights(row.vertex, k) > 0)) continue;
-      for (int a = 1; a < sk.num_joints(); ++a) {
-        if (sk.IsAncestorOrSelf(a, j)) leg[a] = true;
-      }
-    }
-  }
+  // replaced by the ramp.
   for (int i = 0; i < m && !result.ramp; ++i) {
     const KinematicState solved = ForwardKinematics(sk, result.q[i]);
     const KinematicState ramped = ForwardKinematics(sk, ramp[i]);

@@ -11,6 +11,7 @@
 //        + w sum_i sum_{floor anchors a of i} (n_a . p_a(q_i + c_i) - d_a)^2     on the floor
 //        + w sum_i sum_{other anchors a of i and i+1} (n_a . (p_a(q_{i+1} + c_{i+1})
 //                                                      - p_a(q_i + c_i)))^2     no sliding
+//        + b sum_i |c_i - r_i|^2_{S, off the held legs}        the body follows the ramp r
 //
 // An anchor (model/pose_refine.h) whose normal is the floor's holds a foot point at the floor's
 // height, which drift does not change. The others (the two directions along the floor) held the
@@ -24,6 +25,11 @@
 // S weighs each dof by the share of the body its joint moves (the skinning weight of its subtree:
 // 1 for the root, about 0.02 for an ankle), so that a held foot is kept flat by the ankle rather
 // than by tilting the body over it; angles in radians and translations in metres weigh alike.
+// The last term holds the dofs of the joints off the held legs (the root, trunk, head, arms, a
+// free leg) near the ramp r_i = i / (m + 1) delta. Without it, the anchors' weight makes a
+// fraction of a millimetre on a held point worth several centimetres of the whole body: where
+// the held points cannot all be met exactly (the foot's shape against the floor, a leg at its
+// limits), the solve moved the pelvis by up to 15 cm for a tenth of a millimetre.
 // Without anchors the minimum is the linear ramp c_i = i / (m + 1) delta, whatever S.
 // With them the legs of a frame with planted feet give where the ramp would slide the foot, and
 // the difference spreads smoothly to the neighbouring frames instead of jumping where a contact
@@ -56,6 +62,10 @@ struct DriftCorrectionOptions {
   // began inside the window is held near where the ramp puts it, 1 cm off costing as much as
   // 0.1 mm off a held place. 0: such a contact may move anywhere along the floor.
   double place_weight = 10.0;
+  // Weight of the body's departure from the ramp (per rad^2 or m^2, times the dof's share), for
+  // the dofs off the held legs, >= 0; default 1000: the pelvis 1 cm off the ramp costs as much as
+  // a held point 1 mm off its place. 0: the body is as free as the legs.
+  double body_weight = 1000.0;
   int iterations = 20;  // Levenberg-Marquardt iterations (re-linearised), >= 1; default 20
   // Stop when no correction changed by more than this in an iteration (rad or m); 1e-6.
   double tolerance = 1e-6;

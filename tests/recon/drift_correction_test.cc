@@ -351,8 +351,9 @@ TEST(DriftCorrectionTest, ASoftlyHeldContactMovesWithTheCorrectionOnly) {
 // The key pose's left leg differs from the tracked one by more than the held foot can take up
 // within the joint limits (the ankle bent past its limits, the knee and hip far from the
 // tracked ones): holding the foot through the contact (frames 8-20) then takes moving the whole
-// body over it, as the MakeHuman walk met (13 cm). That solve is refused for the ramp, which
-// moves the foot instead of the body.
+// body over it, as the MakeHuman walk met (13 cm). Without the body's prior (body_weight 0),
+// that solve is refused for the ramp, which moves the foot instead of the body; with it, the
+// body stays near the ramp and the solve is taken.
 TEST(DriftCorrectionTest, HoldingAFootByMovingTheWholeBodyFallsBackToTheRamp) {
   Scenario s = MakeScenario(true);
   const Skeleton& sk = s.body.skeleton;
@@ -361,7 +362,10 @@ TEST(DriftCorrectionTest, HoldingAFootByMovingTheWholeBodyFallsBackToTheRamp) {
   AddDof(sk, &s.end_correction, "left_knee.flexion", Deg(50));
   AddDof(sk, &s.end_correction, "left_hip.flexion", Deg(-25));
   DriftCorrectionOptions unguarded;
+  unguarded.body_weight = 0;
   unguarded.max_body_shift = 1e9;
+  DriftCorrectionOptions guarded;
+  guarded.body_weight = 0;
   auto free = CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, unguarded);
   ASSERT_TRUE(free.ok()) << free.status().ToString();
   auto root_shift = [&](const DriftCorrectionResult& r) {
@@ -375,15 +379,23 @@ TEST(DriftCorrectionTest, HoldingAFootByMovingTheWholeBodyFallsBackToTheRamp) {
     }
     return worst;
   };
-  auto r = CorrectDrift(s.body, s.window, s.end_correction, kUp);
+  auto r = CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, guarded);
   ASSERT_TRUE(r.ok()) << r.status().ToString();
-  std::printf("unguarded solve: root moved %.1f mm from the ramp; guarded: %.1f mm (ramp %d)\n",
-              1000 * root_shift(*free), 1000 * root_shift(*r), r->ramp ? 1 : 0);
+  auto held = CorrectDrift(s.body, s.window, s.end_correction, kUp);
+  ASSERT_TRUE(held.ok()) << held.status().ToString();
+  std::printf(
+      "without the body's prior: unguarded solve: root moved %.1f mm from the ramp; guarded: "
+      "%.1f mm (ramp %d); with it: %.1f mm (ramp %d), slide %.1f mm\n",
+      1000 * root_shift(*free), 1000 * root_shift(*r), r->ramp ? 1 : 0, 1000 * root_shift(*held),
+      held->ramp ? 1 : 0, 1000 * held->max_slide);
   // The scenario is one the unguarded solve meets by moving the body.
   ASSERT_GT(root_shift(*free), DriftCorrectionOptions().max_body_shift);
   EXPECT_FALSE(free->ramp);
   EXPECT_TRUE(r->ramp);
   EXPECT_LE(root_shift(*r), 1e-9);
+  // The body's prior keeps the body near the ramp (the root within 1 cm) without the guard.
+  EXPECT_FALSE(held->ramp);
+  EXPECT_LE(root_shift(*held), 0.01);
   // An ordinary window (the scenario's own correction, its contact held) is solved, not ramped.
   const Scenario plain = MakeScenario(true);
   auto solved = CorrectDrift(plain.body, plain.window, plain.end_correction, kUp);
@@ -422,6 +434,10 @@ TEST(DriftCorrectionTest, BadInputIsAClearError) {
   no_shift.max_body_shift = 0;
   ExpectError(CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, no_shift).status(),
               {"max_body_shift"}, "zero body shift");
+  DriftCorrectionOptions negative_body;
+  negative_body.body_weight = -1;
+  ExpectError(CorrectDrift(s.body, s.window, s.end_correction, kUp, {}, negative_body).status(),
+              {"body_weight"}, "negative body weight");
   ExpectError(CorrectDrift(s.body, s.window, s.end_correction, Eigen::Vector3d(0, 0, 0.5)).status(),
               {"floor normal"}, "short floor normal");
   {

@@ -215,14 +215,15 @@ TEST(TrackStageTest, MakeHumanWalkingHoldsFeetStill) {
   MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
   MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
   const MotionAccuracy acc = TrackMakeHuman("track_stage_test_makehuman", "", 0);
-  // The bounds: every frame valid, <= 15 mm after removing each joint's mean offset
-  // (measured 12.1 mm), contacts found in a walk and feet held during them (<= 1 cm of sliding;
-  // measured 5.7 mm). The raw MPJPE (measured 40.5 mm) is printed, not asserted: it holds the
-  // difference between the two rigs' joint centres (fit_stage_test: about 47 mm at the fitted
-  // frames), which the offset-free figure removes.
+  // The bounds: every frame valid, MPJPE <= 30 mm (measured 28.7 mm), <= 15 mm after
+  // removing each joint's mean offset (measured 12.3 mm), contacts found in a walk and feet held
+  // during them (<= 1 cm of sliding; measured 0.3 mm in 35 contact frames). The raw MPJPE holds
+  // the difference between the two rigs' joint centres (fit_stage_test: about 33 mm at the
+  // fitted frames), which the offset-free figure removes.
   EXPECT_GE(acc.valid_share, 0.98);
+  EXPECT_LE(acc.mpjpe, 0.030);
   EXPECT_LE(acc.offset_free, 0.015);
-  EXPECT_LE(acc.worst_valid_joint, 0.150);  // measured 110 mm: the rigs' offsets, plus error
+  EXPECT_LE(acc.worst_valid_joint, 0.150);  // measured 86 mm: the rigs' offsets, plus error
   EXPECT_GE(acc.contact_frames, 10);
   EXPECT_LE(acc.slide_max, 0.010);
 }
@@ -255,8 +256,9 @@ TEST(TrackStageTest, DriftCorrectionsKeepHeldFeetStill) {
   std::printf("drift corrections: %d, %d of them over frames with feet held, %d as plain ramps\n",
               corrected, through_contacts, ramped);
   ASSERT_GE(through_contacts, 1) << "no correction was spread over held feet: nothing tested";
-  // Measured 1.5 mm of sliding (the ramp with each held frame re-solved on its own, which the
-  // batch solve replaced, gave 5.0 mm) and 11.3 mm offset-free.
+  // Measured 0.4 mm of sliding and 13.9 mm offset-free (the ramp with each held frame re-solved
+  // on its own, which the batch solve replaced, gave 5.0 mm of sliding; the batch solve without
+  // its body prior, 17.2 mm offset-free, holding feet placed 2 cm off by moving the body).
   EXPECT_LE(acc.slide_max, 0.002);
   EXPECT_LE(acc.offset_free, 0.015);
   EXPECT_GE(acc.valid_share, 0.98);
@@ -272,8 +274,8 @@ TEST(TrackStageTest, MakeHumanWithShapeTarget) {
   const MotionAccuracy acc =
       TrackMakeHuman("track_stage_test_makehuman_target",
                      "targets/universal-male-young-averagemuscle-minweight.target", 120);
-  // The bounds above; measured 11.6 mm offset-free, 0.5 mm of sliding in 19 contact frames, raw
-  // MPJPE 43 mm (the rigs' joint centres).
+  // The bounds above but the raw MPJPE, printed and not asserted: measured 32.2 mm, of which the
+  // rigs' joint centres hold most; 12.1 mm offset-free, 0.6 mm of sliding in 22 contact frames.
   EXPECT_GE(acc.valid_share, 0.98);
   EXPECT_LE(acc.offset_free, 0.015);
   EXPECT_GE(acc.contact_frames, 10);
