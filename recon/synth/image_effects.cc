@@ -1,5 +1,6 @@
 #include "recon/synth/image_effects.h"
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <vector>
@@ -84,6 +85,31 @@ cv::Mat AddMaskNoise(const cv::Mat& mask, const MaskNoiseOptions& o, uint32_t se
       v = v ? 0 : 255;
     }
   }
+  return out;
+}
+
+cv::Mat CorruptMask(const cv::Mat& mask) {
+  cv::Mat out = mask.clone();
+  // The subject's box: that of the largest connected part (speckle elsewhere does not count).
+  cv::Mat labels, stats, centroids;
+  const int n = cv::connectedComponentsWithStats(mask, labels, stats, centroids, 8, CV_32S);
+  int best = 0;
+  for (int i = 1; i < n; ++i) {
+    if (best == 0 || stats.at<int>(i, cv::CC_STAT_AREA) > stats.at<int>(best, cv::CC_STAT_AREA)) {
+      best = i;
+    }
+  }
+  if (best == 0) return out;
+  const cv::Rect box(stats.at<int>(best, cv::CC_STAT_LEFT), stats.at<int>(best, cv::CC_STAT_TOP),
+                     stats.at<int>(best, cv::CC_STAT_WIDTH),
+                     stats.at<int>(best, cv::CC_STAT_HEIGHT));
+  const double scale = mask.cols / 1024.0;
+  out(cv::Rect(box.x, box.y + 2 * box.height / 3, box.width, box.height - 2 * box.height / 3))
+      .setTo(0);
+  const int radius = std::max(1, static_cast<int>(std::lround(35 * scale)));
+  const int x = std::min(mask.cols - static_cast<int>(std::lround(40 * scale)),
+                         box.br().x + static_cast<int>(std::lround(60 * scale)));
+  cv::circle(out, {x, box.y + box.height / 2}, radius, cv::Scalar(255), cv::FILLED);
   return out;
 }
 

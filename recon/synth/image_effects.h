@@ -22,4 +22,10 @@ struct MaskNoiseOptions {
 // A degraded copy of a 0/255 CV_8UC1 mask.
 cv::Mat AddMaskNoise(const cv::Mat& mask, const MaskNoiseOptions& options, uint32_t seed);
 
+// A grossly wrong copy of a 0/255 CV_8UC1 mask, as a failed segmentation gives: the lower third
+// of the subject's bounding box (its largest connected part's) erased (a leg or two lost) and a false blob beside them (radius
+// 35 px, 60 px right of the box, at 1024 px wide; scaled with the width). An empty mask stays
+// empty.
+cv::Mat CorruptMask(const cv::Mat& mask);
+
 }  // namespace mocap

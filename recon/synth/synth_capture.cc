@@ -364,7 +364,10 @@ Result<SynthSummary> WriteSyntheticCapture(const SynthOptions& o, const Progress
       write(out / "images" / cam / (name + ext), view.colour, image_params);
       write(truth / "masks" / cam / (name + ".png"), view.mask, {cv::IMWRITE_PNG_COMPRESSION, 1});
       if (o.write_masks) {
-        const cv::Mat noisy = AddMaskNoise(view.mask, o.mask_noise, seed ^ 0x5bd1e995u);
+        cv::Mat noisy = AddMaskNoise(view.mask, o.mask_noise, seed ^ 0x5bd1e995u);
+        if (o.corrupt_one_mask && c == f % static_cast<int>(cameras.size())) {
+          noisy = CorruptMask(noisy);
+        }
         write(out / "masks" / cam / (name + ".png"), noisy, {cv::IMWRITE_PNG_COMPRESSION, 1});
       }
       if (o.render.render_depth) {
@@ -410,6 +413,7 @@ Result<SynthSummary> WriteSyntheticCapture(const SynthOptions& o, const Progress
                         {{"boundary_jitter_px", o.mask_noise.boundary_jitter},
                          {"speckle", o.mask_noise.speckle},
                          {"holes", o.mask_noise.holes}}},
+                       {"corrupt_one_mask", o.corrupt_one_mask},
                        {"calibration_error",
                         {{"rotation_deg", o.calibration_rotation_error},
                          {"translation_m", o.calibration_translation_error}}},

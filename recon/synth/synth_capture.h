@@ -47,9 +47,12 @@ struct SynthOptions {
   RingRigOptions rig;                  // the cameras
   RenderOptions render;                // lighting, shadows, debug images
 
-  double image_noise = 0.0;                    // Gaussian noise sigma (grey levels), default 0
-  double lighting_change = 0.0;                // relative amplitude of slow light drift, default 0
-  MaskNoiseOptions mask_noise;                 // degradations of the written masks, default none
+  double image_noise = 0.0;      // Gaussian noise sigma (grey levels), default 0
+  double lighting_change = 0.0;  // relative amplitude of slow light drift, default 0
+  MaskNoiseOptions mask_noise;   // degradations of the written masks, default none
+  // In frame f, the written mask of camera f mod N (N cameras) is grossly wrong (CorruptMask):
+  // one bad view in every frame, a different one each frame. Default off.
+  bool corrupt_one_mask = false;
   double calibration_rotation_error = 0.0;     // sigma of written-rotation error (deg), default 0
   double calibration_translation_error = 0.0;  // sigma of written-translation error (m), default 0
 

@@ -159,6 +159,24 @@ TEST(ImageEffects, MaskNoiseChangesTheOutlineByAboutTheJitter) {
   EXPECT_EQ(cv::countNonZero(AddMaskNoise(mask, MaskNoiseOptions(), 5) != mask), 0);
 }
 
+TEST(ImageEffects, ACorruptedMaskLosesItsLowerThirdAndGainsABlob) {
+  // A standing person's box, 1024 px wide image: 200 x 600 px.
+  cv::Mat mask = cv::Mat::zeros(800, 1024, CV_8UC1);
+  mask(cv::Rect(400, 100, 200, 600)).setTo(255);
+  mask.at<uint8_t>(5, 5) = 255;  // speckle far from the person does not widen their box
+  const cv::Mat bad = CorruptMask(mask);
+  EXPECT_EQ(bad.at<uint8_t>(5, 5), 255);
+  EXPECT_EQ(cv::countNonZero(bad(cv::Rect(400, 500, 200, 200))), 0) << "the lower third stays";
+  EXPECT_EQ(cv::countNonZero(bad(cv::Rect(400, 100, 200, 400)) != 255), 0) << "the rest changed";
+  // The blob: 60 px right of the box, at half its height, radius 35 px.
+  EXPECT_EQ(bad.at<uint8_t>(400, 660), 255);
+  EXPECT_EQ(bad.at<uint8_t>(400, 700), 0);
+  EXPECT_EQ(cv::countNonZero(bad(cv::Rect(620, 0, 404, 800))),
+            cv::countNonZero(bad(cv::Rect(620, 360, 80, 80))));
+  EXPECT_EQ(cv::countNonZero(CorruptMask(cv::Mat::zeros(50, 60, CV_8UC1))), 0)
+      << "empty stays empty";
+}
+
 TEST(ImageEffects, ImageNoiseHasTheAskedSigmaAndDiffersBetweenSeeds) {
   const cv::Mat grey(240, 320, CV_8UC3, cv::Scalar::all(128));
   cv::Mat a = grey.clone(), b = grey.clone(), c = grey.clone();

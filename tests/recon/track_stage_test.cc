@@ -130,6 +130,7 @@ Tracked FitAndTrack(const fs::path& dir, const CaptureOptions& co = {},
   FitStageOptions fo;
   fo.fit_frames = 4;  // fewer than the default 10, to keep the test short
   fo.write_overlays = false;
+  fo.hull.tolerance = to.hull.tolerance;  // as mocap run's --tolerance sets both
   auto fit = RunFit(*capture, fo, dir / ("fit_" + std::to_string(capture->num_cameras())));
   EXPECT_TRUE(fit.ok()) << fit.status().ToString();
   if (!fit.ok()) return t;
@@ -142,12 +143,13 @@ Tracked FitAndTrack(const fs::path& dir, const CaptureOptions& co = {},
   return t;
 }
 
-fs::path FarShapeCapture(const std::string& name, int frames) {
+fs::path FarShapeCapture(const std::string& name, int frames, bool corrupt_one_mask = false) {
   SynthOptions so;
   so.out_dir = ScratchDir(name);
   fs::remove_all(so.out_dir);
   so.num_frames = frames;
   so.EnableRealism();
+  so.corrupt_one_mask = corrupt_one_mask;
   so.shape.stature = 1.62;
   so.shape.thigh_girth = 1.2;
   so.shape.chest_girth = 1.15;
@@ -295,26 +297,27 @@ TEST(TrackStageTest, FourViews) {
 }
 
 TEST(TrackStageTest, OneCorruptedMaskInEveryFrame) {
-  const fs::path dir = FarShapeCapture("track_stage_test_corrupted", 24);
-  // Frame f's mask of camera f mod 8 is wrong: the lower third of the person's bounding box
-  // erased (a leg or two lost) and a false blob beside them.
-  auto capture = Capture::Open(dir);
-  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
-  const int nc = capture->num_cameras();
-  for (int k = 0; k < capture->num_frames(); ++k) {
-    const int cam = k % nc;
-    const std::string name = std::string(6 - std::to_string(k).size(), '0') + std::to_string(k);
-    const fs::path path = dir / "masks" / capture->cameras()[cam].name / (name + ".png");
-    cv::Mat mask = cv::imread(path.string(), cv::IMREAD_GRAYSCALE);
-    ASSERT_FALSE(mask.empty()) << path;
-    const cv::Rect box = cv::boundingRect(mask);
-    mask(cv::Rect(box.x, box.y + 2 * box.height / 3, box.width, box.height - 2 * box.height / 3))
-        .setTo(0);
-    cv::circle(mask, {std::min(mask.cols - 40, box.br().x + 60), box.y + box.height / 2}, 35, 255,
-               cv::FILLED);
-    ASSERT_TRUE(cv::imwrite(path.string(), mask));
+  // Frame f's mask of camera f mod 8 is wrong (SynthOptions::corrupt_one_mask): the lower third
+  // of the person's bounding box erased (a leg or two lost) and a false blob beside them.
+  const fs::path dir = FarShapeCapture("track_stage_test_corrupted", 24, true);
+  {
+    // The capture's masks are the corrupted ones, the truth's are not.
+    const fs::path bad = dir / "masks" / "03" / "000003.png";
+    const cv::Mat written = cv::imread(bad.string(), cv::IMREAD_GRAYSCALE);
+    const cv::Mat exact =
+        cv::imread((dir / "truth" / "masks" / "03" / "000003.png").string(), cv::IMREAD_GRAYSCALE);
+    ASSERT_FALSE(written.empty() || exact.empty()) << bad;
+    const cv::Rect box = cv::boundingRect(exact);
+    const cv::Rect low(box.x, box.y + 5 * box.height / 6, box.width, box.height / 6);
+    EXPECT_GT(cv::countNonZero(exact(low)), 0);
+    EXPECT_EQ(cv::countNonZero(written(low) & exact(low)), 0) << "frame 3's camera 03 mask intact";
   }
-  const Tracked t = FitAndTrack(dir);
+  // The user's tolerance k = 1 (the hull issue's setting for one bad view): a lattice point
+  // survives outside one view's mask, and a view whose mask carves much of what the others keep
+  // is dropped from the frame's hull.
+  TrackStageOptions to;
+  to.hull.tolerance = 1;
+  const Tracked t = FitAndTrack(dir, {}, to);
   ASSERT_EQ(t.track.frames.size(), 24u);
   const MotionAccuracy acc = Measure(dir, t.fit.body, t.track);
   // The bound with one of the 8 masks corrupted in every frame: MPJPE <= 40 mm.
