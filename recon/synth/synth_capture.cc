@@ -199,6 +199,21 @@ Result<Motion> LoadMotion(const SynthOptions& o, const Subject& s) {
   if (!o.joint_map_path.empty()) {
     MOCAP_ASSIGN_OR_RETURN(ro.joint_map, ReadJointMapJson(o.joint_map_path));
     ro.joint_map_name = o.joint_map_path.string();
+  } else if (o.subject == SynthSubject::kMakeHuman) {
+    // The MakeHuman rig is named like the MotionBuilder conversions (12_03). Files of another
+    // built-in naming (3dsMax: 131_01, DAZ: 02_02) are mapped through the canonical joints:
+    // MakeHuman joint -> canonical joint -> the naming's joint.
+    const BvhNaming naming = DetectBvhNaming(bvh);
+    if (naming != BvhNaming::kMotionBuilder && naming != BvhNaming::kUnknown) {
+      const BvhJointMap to_source = BuiltInJointMap(naming);
+      for (const auto& [mh, canonical] : MakeHumanToCanonical()) {
+        const auto it = to_source.find(canonical);
+        if (it != to_source.end()) ro.joint_map[mh] = it->second;
+      }
+      ro.joint_map_name = std::string("MakeHuman to ") + BvhNamingName(naming) + " joints";
+      ro.hips = {"LeftUpLeg", "RightUpLeg"};
+      ro.ankles = {"LeftFoot", "RightFoot"};
+    }
   }
   MOCAP_ASSIGN_OR_RETURN(RetargetResult r, RetargetBvh(bvh, sk, ro));
   m.poses = std::move(r.poses);

@@ -246,5 +246,40 @@ TEST(SynthCapture, TemplateDrivenByABvhFileOfAnotherNaming) {
   EXPECT_TRUE(check->passed);
 }
 
+// The MakeHuman rig is named like the MotionBuilder files; the DAZ (02_02) and 3dsMax (131_01)
+// files reach it through the canonical joints, every leg and arm joint mapped.
+TEST(SynthCapture, MakeHumanDrivenByBvhFilesOfOtherNamings) {
+  MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
+  for (const std::string clip : {"02_02", "131_01"}) {
+    MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/" + clip + ".bvh");
+    const fs::path out = testing::ScratchDir("synth_makehuman_" + clip);
+    SynthOptions o = SmallCapture(out);
+    o.subject = SynthSubject::kMakeHuman;
+    o.makehuman_dir = mh.parent_path();
+    o.bvh_path = bvh;
+    // From a third of a second in: 02_02's first source frames stand lower than the rest of the
+    // clip (its frame 0 puts a MakeHuman foot 5.5 cm, the template's 2 cm, below the floor that
+    // the clip's median places; a re-solve of that frame warm-started from the next gives the
+    // same).
+    o.first_frame = 40;
+    o.num_frames = 3;
+    auto summary = WriteSyntheticCapture(o);
+    ASSERT_TRUE(summary.ok()) << clip << ": " << summary.status().ToString();
+    const nlohmann::json subject = ReadJson(out / "truth/subject.json");
+    // Measured 2.4 mm (02_02) and 1.0 mm (131_01): the mapped joints follow the source's.
+    EXPECT_LT(subject["motion"]["mean_retarget_residual_m"].get<double>(), 0.01) << clip;
+    auto check = CheckSyntheticCapture(out);
+    ASSERT_TRUE(check.ok());
+    EXPECT_TRUE(check->passed) << clip;
+    for (int f = 0; f < 3; ++f) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "truth/meshes/%06d.ply", f);
+      auto mesh = ReadMesh(out / name);
+      ASSERT_TRUE(mesh.ok());
+      EXPECT_NEAR(mesh->V.col(2).minCoeff(), 0.0, 0.03) << clip << " frame " << f;
+    }
+  }
+}
+
 }  // namespace
 }  // namespace mocap
