@@ -228,6 +228,17 @@ Result<Motion> LoadMotion(const SynthOptions& o, const Subject& s) {
   const double lift = -lowest[lowest.size() / 2];
   for (Eigen::VectorXd& q : m.poses) q[2] += lift;
   m.source["floor_lift_m"] = lift;
+  if (o.centre_path && !m.poses.empty()) {
+    // The root's first two dofs are its world x and y (the skeleton's free root).
+    Eigen::Vector2d lo = m.poses[0].head<2>(), hi = lo;
+    for (const Eigen::VectorXd& q : m.poses) {
+      lo = lo.cwiseMin(q.head<2>());
+      hi = hi.cwiseMax(q.head<2>());
+    }
+    const Eigen::Vector2d shift = -(lo + hi) / 2;
+    for (Eigen::VectorXd& q : m.poses) q.head<2>() += shift;
+    m.source["path_shift_m"] = {shift.x(), shift.y()};
+  }
   m.source["kind"] = "bvh";
   m.source["file"] = o.bvh_path.string();
   m.source["source_frames"] = picks;

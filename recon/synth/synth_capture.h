@@ -42,6 +42,10 @@ struct SynthOptions {
   std::filesystem::path joint_map_path;  // JSON map subject joint -> BVH joint, optional
   int first_frame = 0;                   // first source frame of the BVH, default 0
   int num_frames = 0;                    // frames to render, 0 = all (BVH) / 60 (procedural)
+  // Shift a BVH motion along the floor so that the box of its root's path over the rendered
+  // frames is centred on the ring's axis (a long walk then leaves the volume at neither end);
+  // default off: the file's own placement (retargeted, scaled).
+  bool centre_path = false;
   double fps = 30.0;                   // capture frame rate (BVH motions are resampled), default 30
   ProceduralMotionOptions procedural;  // the built-in motion
   RingRigOptions rig;                  // the cameras

@@ -246,6 +246,34 @@ TEST(SynthCapture, TemplateDrivenByABvhFileOfAnotherNaming) {
   EXPECT_TRUE(check->passed);
 }
 
+TEST(SynthCapture, CentredPathStaysOnTheRingsAxis) {
+  MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
+  const fs::path out = testing::ScratchDir("synth_centred_path");
+  SynthOptions o = SmallCapture(out);
+  o.bvh_path = bvh;
+  o.num_frames = 6;
+  o.centre_path = true;
+  auto summary = WriteSyntheticCapture(o);
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  const nlohmann::json poses = ReadJson(out / "truth/poses.json");
+  double lo[2] = {1e9, 1e9}, hi[2] = {-1e9, -1e9};
+  for (const nlohmann::json& f : poses["frames"]) {
+    for (int a = 0; a < 2; ++a) {
+      lo[a] = std::min(lo[a], f["q"][a].get<double>());
+      hi[a] = std::max(hi[a], f["q"][a].get<double>());
+    }
+  }
+  for (int a = 0; a < 2; ++a) EXPECT_NEAR(lo[a] + hi[a], 0.0, 1e-9) << "axis " << a;
+  // 12_03 walks away from the origin: the shift is not nothing.
+  const nlohmann::json subject = ReadJson(out / "truth/subject.json");
+  const auto shift = subject["motion"]["path_shift_m"].get<std::vector<double>>();
+  ASSERT_EQ(shift.size(), 2u);
+  EXPECT_GT(std::hypot(shift[0], shift[1]), 0.05);
+  auto check = CheckSyntheticCapture(out);
+  ASSERT_TRUE(check.ok());
+  EXPECT_TRUE(check->passed);
+}
+
 // The MakeHuman rig is named like the MotionBuilder files; the DAZ (02_02) and 3dsMax (131_01)
 // files reach it through the canonical joints, every leg and arm joint mapped.
 TEST(SynthCapture, MakeHumanDrivenByBvhFilesOfOtherNamings) {

@@ -92,6 +92,8 @@ void AddSynthFlags(CLI::App* cmd, SynthFlags* f) {
       ->capture_default_str();
   cmd->add_option("--mask-holes", o.mask_noise.holes, "holes punched into each mask")
       ->capture_default_str();
+  cmd->add_flag("--centre-path", o.centre_path,
+                "centre the BVH root path's box on the ring's axis (a long walk stays inside)");
   cmd->add_flag("--corrupt-one-mask", o.corrupt_one_mask,
                 "in frame f, camera f mod N's mask grossly wrong (lower third gone, a false blob)");
   cmd->add_option("--calib-rotation-error", o.calibration_rotation_error,

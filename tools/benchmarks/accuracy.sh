@@ -1,0 +1,149 @@
+#!/usr/bin/env bash
+# The accuracy benchmark: `mocap run` on captures rendered by `mocap synth`, compared with their
+# truth by `mocap eval`, over whole CMU clips. Subjects that are not the template (the MakeHuman
+# body, with and without a shape target; the template with a shape far from its defaults),
+# 8 views of 1024x1024 with the realistic options, plus four views and one corrupted mask in every
+# frame. The tests (tests/recon/track_stage_test.cc) assert the bounds on short clips; this
+# reports the full ones.
+#
+# Usage: tools/benchmarks/accuracy.sh [OUT]       (default OUT: ${TMPDIR:-/tmp}/mocap_accuracy)
+#   MOCAP=build/bin/mocap  MOCAP_SHARED_DATA=../shared/data  CLIPS="12_03 02_02 131_01"
+#   SUBJECTS="makehuman makehuman_target template_far"  FRAMES=0 (0: whole clips)
+#   REUSE_RESULTS=1: keep the results of cases already evaluated (resume an interrupted run)
+# The CMU walks cover 2.7 to 3.9 m: each clip's path is centred on the ring's axis and the ring
+# is 5 m in radius (the tests' is 3 m), with a focal length of 700 px so that the subject stands
+# as tall in the images as at 3 m with the default 430 px.
+# Captures are rendered once and reused; results are written again each run. Prints one row per
+# case and writes OUT/summary.json.
+set -euo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+mocap="${MOCAP:-$here/build/bin/mocap}"
+data="${MOCAP_SHARED_DATA:-$here/../shared/data}"
+out="${1:-${TMPDIR:-/tmp}/mocap_accuracy}"
+clips="${CLIPS:-12_03 02_02 131_01}"
+subjects="${SUBJECTS:-makehuman makehuman_target template_far}"
+frames="${FRAMES:-0}"
+target="targets/universal-male-young-averagemuscle-minweight.target"
+
+if [[ ! -x "$mocap" ]]; then
+  echo "accuracy: $mocap not found; build first (tools/setup.sh)" >&2
+  exit 1
+fi
+for clip in $clips; do
+  if [[ ! -f "$data/bvh/cmu/$clip.bvh" ]]; then
+    echo "accuracy: $data/bvh/cmu/$clip.bvh is missing (set MOCAP_SHARED_DATA)" >&2
+    exit 1
+  fi
+done
+if [[ ! -f "$data/makehuman/base.obj" ]]; then
+  echo "accuracy: $data/makehuman/base.obj is missing (set MOCAP_SHARED_DATA)" >&2
+  exit 1
+fi
+mkdir -p "$out"
+
+# The synth options of a subject.
+subject_args() {
+  case "$1" in
+    makehuman) echo "--subject makehuman" ;;
+    makehuman_target) echo "--subject makehuman --target $target" ;;
+    template_far)
+      echo "--subject template --stature 1.62 --shape thigh_girth=1.2 --shape chest_girth=1.15" \
+        "--shape upper_arm_length=0.92 --shape shank_length=1.07" ;;
+    *) echo "accuracy: unknown subject '$1'" >&2; exit 1 ;;
+  esac
+}
+
+# render NAME SYNTH_ARGS...: the capture OUT/NAME/capture, once.
+render() {
+  local name="$1"; shift
+  local dir="$out/$name/capture"
+  if [[ ! -f "$dir/truth/joints.json" ]]; then
+    rm -rf "$dir"
+    mkdir -p "$out/$name"
+    echo "== $name: rendering" >&2
+    "$mocap" synth --out "$dir" --realistic --frames "$frames" --no-truth-meshes \
+      --centre-path --radius 5 --focal 700 "$@" \
+      > "$out/$name/synth.log" 2>&1 || { cat "$out/$name/synth.log" >&2; exit 1; }
+  fi
+}
+
+# evaluate NAME CAPTURE_DIR [RUN_ARGS...]: mocap run, then mocap eval, into OUT/NAME/result.
+evaluate() {
+  local name="$1" capture="$2"; shift 2
+  local result="$out/$name/result"
+  if [[ "${REUSE_RESULTS:-0}" == 1 && -f "$result/eval.json" ]]; then return; fi
+  rm -rf "$result"
+  echo "== $name: mocap run" >&2
+  local t0 t1
+  t0=$(date +%s.%N)
+  "$mocap" run "$capture" --out "$result" "$@" > "$out/$name/run.log" 2>&1 ||
+    { tail -20 "$out/$name/run.log" >&2; exit 1; }
+  t1=$(date +%s.%N)
+  echo "$t0 $t1" > "$out/$name/run_seconds"
+  "$mocap" eval --result "$result" --truth "$capture" > "$out/$name/eval.log" 2>&1 ||
+    { cat "$out/$name/eval.log" >&2; exit 1; }
+}
+
+cases=()
+for subject in $subjects; do
+  for clip in $clips; do
+    name="${subject}_${clip}"
+    # shellcheck disable=SC2046
+    render "$name" $(subject_args "$subject") --bvh "$data/bvh/cmu/$clip.bvh"
+    evaluate "$name" "$out/$name/capture"
+    cases+=("$name")
+  done
+done
+first_clip="${clips%% *}"
+# Four views (every other camera of the ring), on the first MakeHuman capture.
+if [[ " $subjects " == *" makehuman "* ]]; then
+  name="makehuman_${first_clip}_four_views"
+  mkdir -p "$out/$name"
+  evaluate "$name" "$out/makehuman_${first_clip}/capture" --cameras 00,02,04,06
+  cases+=("$name")
+fi
+# One of the 8 masks grossly wrong in every frame, a different view each frame, with the hull's
+# tolerance k = 1 (with the default k = 0 every frame's hull loses what the bad view erases).
+name="template_far_${first_clip}_corrupted"
+# shellcheck disable=SC2046
+render "$name" $(subject_args template_far) --bvh "$data/bvh/cmu/$first_clip.bvh" \
+  --corrupt-one-mask
+evaluate "$name" "$out/$name/capture" --tolerance 1
+cases+=("$name")
+
+python3 - "$out" "${cases[@]}" <<'EOF'
+import json, sys
+out, cases = sys.argv[1], sys.argv[2:]
+rows = []
+print(f"{'case':38s} {'frames':>6s} {'MPJPE':>6s} {'off-free':>8s} {'PA':>6s} {'worst':>6s} "
+      f"{'valid':>6s} {'off>100':>7s} {'slide':>6s} {'contacts':>8s} {'fps':>5s}")
+for name in cases:
+    e = json.load(open(f"{out}/{name}/result/eval.json"))
+    report = json.load(open(f"{out}/{name}/result/report.json"))
+    t0, t1 = map(float, open(f"{out}/{name}/run_seconds").read().split())
+    fr = e["frames"]
+    row = {
+        "case": name,
+        "frames": fr["compared"],
+        "mpjpe_mm": e["mpjpe_mm"],
+        "offset_free_mm": e["mpjpe_offset_removed_mm"],
+        "pa_mpjpe_mm": e["pa_mpjpe_mm"],
+        "worst_frame_mm": e["worst_frame"]["mpjpe_mm"] if isinstance(e["worst_frame"], dict) else None,
+        "valid_share": fr["valid_share"],
+        "valid_off_100mm": fr["valid_off"],
+        "foot_slide_max_mm": e["foot_sliding"]["max_drift_mm"] if e.get("foot_sliding") else None,
+        "contact_frames": e["foot_sliding"]["contact_frames"] if e.get("foot_sliding") else 0,
+        "run_seconds": t1 - t0,
+        "frames_per_s": fr["compared"] / (t1 - t0),
+        "key_frames": report["track"]["key_frames"],
+    }
+    rows.append(row)
+    fmt = lambda v, w, p=1: f"{v:{w}.{p}f}" if v is not None else f"{'-':>{w}s}"
+    print(f"{name:38s} {row['frames']:6d} {fmt(row['mpjpe_mm'], 6)} {fmt(row['offset_free_mm'], 8)} "
+          f"{fmt(row['pa_mpjpe_mm'], 6)} {fmt(row['worst_frame_mm'], 6)} "
+          f"{100 * row['valid_share']:5.1f}% {row['valid_off_100mm']:7d} "
+          f"{fmt(row['foot_slide_max_mm'], 6)} {row['contact_frames']:8d} {row['frames_per_s']:5.1f}")
+json.dump({"format": "mocap.accuracy/1", "cases": rows}, open(f"{out}/summary.json", "w"), indent=1)
+print(f"wrote {out}/summary.json")
+EOF
