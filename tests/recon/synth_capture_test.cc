@@ -20,6 +20,18 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// The walker stays on the floor: the lowest truth vertex of each of the first `frames` frames
+// within 3 cm of z = 0.
+void ExpectOnTheFloor(const fs::path& out, int frames, const std::string& what) {
+  for (int f = 0; f < frames; ++f) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "truth/meshes/%06d.ply", f);
+    auto mesh = ReadMesh(out / name);
+    ASSERT_TRUE(mesh.ok()) << what << ": " << mesh.status().ToString();
+    EXPECT_NEAR(mesh->V.col(2).minCoeff(), 0.0, 0.03) << what << " frame " << f;
+  }
+}
+
 SynthOptions SmallCapture(const fs::path& out) {
   SynthOptions o;
   o.out_dir = out;
@@ -170,14 +182,7 @@ TEST(SynthCapture, MakeHumanBodyDrivenByACmuClip) {
   EXPECT_TRUE(check->passed);
   for (const auto& p : check->problems) ADD_FAILURE() << p;
   EXPECT_GT(check->min_mesh_iou, 0.995);
-  // The walker stays on the floor: the lowest truth vertex of every frame within 3 cm of z = 0.
-  for (int f = 0; f < 4; ++f) {
-    char name[32];
-    std::snprintf(name, sizeof(name), "truth/meshes/%06d.ply", f);
-    auto mesh = ReadMesh(out / name);
-    ASSERT_TRUE(mesh.ok());
-    EXPECT_NEAR(mesh->V.col(2).minCoeff(), 0.0, 0.03) << "frame " << f;
-  }
+  ExpectOnTheFloor(out, 4, "12_03");
 }
 
 TEST(SynthCapture, DistortedLensesStillAgreeWithTheTruth) {
@@ -299,13 +304,7 @@ TEST(SynthCapture, MakeHumanDrivenByBvhFilesOfOtherNamings) {
     auto check = CheckSyntheticCapture(out);
     ASSERT_TRUE(check.ok());
     EXPECT_TRUE(check->passed) << clip;
-    for (int f = 0; f < 3; ++f) {
-      char name[32];
-      std::snprintf(name, sizeof(name), "truth/meshes/%06d.ply", f);
-      auto mesh = ReadMesh(out / name);
-      ASSERT_TRUE(mesh.ok());
-      EXPECT_NEAR(mesh->V.col(2).minCoeff(), 0.0, 0.03) << clip << " frame " << f;
-    }
+    ExpectOnTheFloor(out, 3, clip);
   }
 }
 
