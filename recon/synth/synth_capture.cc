@@ -210,6 +210,17 @@ Result<Motion> LoadMotion(const SynthOptions& o, const Subject& s) {
         const auto it = to_source.find(canonical);
         if (it != to_source.end()) ro.joint_map[mh] = it->second;
       }
+      // Where the naming has no toe joint (DAZ), its toe tip instead: with nothing mapped below
+      // the ankle, nothing turns the foot about the vertical, and it pointed anywhere.
+      for (const auto& [site, side] :
+           {std::pair<const char*, const char*>{"LeftToeBase_tail", "left_"},
+            {"RightToeBase_tail", "right_"}}) {
+        const auto tip = to_source.find(std::string(side) + "toe_tip");
+        if (to_source.count(std::string(side) + "toe") == 0 && tip != to_source.end() &&
+            s.body.skeleton.FindSite(site) >= 0) {
+          ro.joint_map[site] = tip->second;
+        }
+      }
       ro.joint_map_name = std::string("MakeHuman to ") + BvhNamingName(naming) + " joints";
       ro.hips = {"LeftUpLeg", "RightUpLeg"};
       ro.ankles = {"LeftFoot", "RightFoot"};

@@ -290,12 +290,13 @@ TEST(SynthCapture, MakeHumanDrivenByBvhFilesOfOtherNamings) {
     o.subject = SynthSubject::kMakeHuman;
     o.makehuman_dir = mh.parent_path();
     o.bvh_path = bvh;
-    // From a third of a second in: 02_02's first source frames stand lower than the rest of the
-    // clip (its frame 0 puts a MakeHuman foot 5.5 cm, the template's 2 cm, below the floor that
-    // the clip's median places; a re-solve of that frame warm-started from the next gives the
-    // same).
-    o.first_frame = 40;
-    o.num_frames = 3;
+    // From two thirds of a second in: 02_02's first source frames stand lower than the rest of
+    // the clip (its frame 0 puts a MakeHuman foot 5.5 cm, the template's 2 cm, below the floor
+    // that the clip's median places; a re-solve of that frame warm-started from the next gives
+    // the same). Source frames 80-92 hold a stance whose foot pointed sideways before the toe
+    // tips were mapped.
+    o.first_frame = 80;
+    o.num_frames = 4;
     auto summary = WriteSyntheticCapture(o);
     ASSERT_TRUE(summary.ok()) << clip << ": " << summary.status().ToString();
     const nlohmann::json subject = ReadJson(out / "truth/subject.json");
@@ -304,7 +305,42 @@ TEST(SynthCapture, MakeHumanDrivenByBvhFilesOfOtherNamings) {
     auto check = CheckSyntheticCapture(out);
     ASSERT_TRUE(check.ok());
     EXPECT_TRUE(check->passed) << clip;
-    ExpectOnTheFloor(out, 3, clip);
+    ExpectOnTheFloor(out, 4, clip);
+    // Feet on the floor point ahead: for a foot whose toe joint is within 6 cm of the floor and
+    // ankle within 12 cm (flat, not rolling over its toes), the
+    // angle about the vertical between it (ankle to toe) and the pelvis's forward direction
+    // (square to the hips' axis) is within 45 degrees. Without the toe tips mapped, the DAZ
+    // clip's feet pointed anywhere (-95 to 168 degrees). A swinging foot points down, and its
+    // direction along the floor says little.
+    const nlohmann::json joints = ReadJson(out / "truth/joints.json");
+    const auto names = joints["joint_names"].get<std::vector<std::string>>();
+    auto index = [&](const std::string& n) {
+      return static_cast<int>(std::find(names.begin(), names.end(), n) - names.begin());
+    };
+    int planted = 0;
+    for (const nlohmann::json& f : joints["frames"]) {
+      auto at = [&](const std::string& n) {
+        const nlohmann::json& p = f["joints"][index(n)];
+        return Eigen::Vector2d(p[0].get<double>(), p[1].get<double>());
+      };
+      const Eigen::Vector2d hips = at("right_hip") - at("left_hip");
+      const Eigen::Vector2d forward(-hips.y(), hips.x());
+      for (const std::string side : {"left_", "right_"}) {
+        if (f["joints"][index(side + "toe")][2].get<double>() > 0.06 ||
+            f["joints"][index(side + "ankle")][2].get<double>() > 0.12) {
+          continue;
+        }
+        ++planted;
+        const Eigen::Vector2d foot = at(side + "toe") - at(side + "ankle");
+        const double angle =
+            std::atan2(foot.x() * forward.y() - foot.y() * forward.x(), foot.dot(forward)) * 180 /
+            M_PI;
+        std::printf("%s frame %d %sfoot %.0f deg\n", clip.c_str(), f["index"].get<int>(),
+                    side.c_str(), angle);
+        EXPECT_LE(std::abs(angle), 45.0) << clip << " frame " << f["index"] << " " << side;
+      }
+    }
+    EXPECT_GE(planted, 3) << clip << ": no foot on the floor to check";
   }
 }
 
