@@ -137,6 +137,13 @@ Status FitStageOptions::Validate() const {
   if (!(min_volume > 0 && max_volume > min_volume)) {
     return InvalidArgument("fit: need 0 < min_volume < max_volume (m^3)");
   }
+  if (!(reject_iou_margin >= 0)) {
+    return InvalidArgument("fit: reject_iou_margin must be >= 0, got " +
+                           std::to_string(reject_iou_margin));
+  }
+  if (spare_frames < 0) {
+    return InvalidArgument("fit: spare_frames must be >= 0, got " + std::to_string(spare_frames));
+  }
   MOCAP_RETURN_IF_ERROR(silhouettes.Validate().WithContext("fit"));
   MOCAP_RETURN_IF_ERROR(init.Validate().WithContext("fit"));
   MOCAP_RETURN_IF_ERROR(shape.Validate().WithContext("fit"));
@@ -236,44 +243,51 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     for (const int i : usable) scale += (candidates[i].descriptor - mean).cwiseAbs2();
     scale = (scale / usable.size()).cwiseSqrt().cwiseMax(1e-3);
   }
-  std::vector<int> chosen;
+  // The sampling order: the tallest hull first, then each time the frame farthest from those
+  // before it. The first fit_frames are fitted; the next spare_frames replace those set aside.
+  std::vector<int> order;
   {
     int tallest = usable.front();
     for (const int i : usable) {
       if (candidates[i].height > candidates[tallest].height) tallest = i;
     }
     report.stature_estimate = candidates[tallest].height;
-    chosen.push_back(tallest);
+    order.push_back(tallest);
     std::vector<double> nearest(num_candidates, std::numeric_limits<double>::infinity());
-    while (static_cast<int>(chosen.size()) < std::min<int>(options.fit_frames, usable.size())) {
-      const int last = chosen.back();
+    const int wanted = std::min<int>(options.fit_frames + options.spare_frames, usable.size());
+    while (static_cast<int>(order.size()) < wanted) {
+      const int last = order.back();
       int best = -1;
       for (const int i : usable) {
         const double d =
             (candidates[i].descriptor - candidates[last].descriptor).cwiseQuotient(scale).norm();
         nearest[i] = std::min(nearest[i], d);
-        if (std::find(chosen.begin(), chosen.end(), i) != chosen.end()) continue;
+        if (std::find(order.begin(), order.end(), i) != order.end()) continue;
         // Neighbours of a chosen frame are nearly the same pose; skip them while others remain.
         const bool adjacent =
-            std::any_of(chosen.begin(), chosen.end(), [&](int c) { return std::abs(c - i) <= 1; });
+            std::any_of(order.begin(), order.end(), [&](int c) { return std::abs(c - i) <= 1; });
         if (adjacent && static_cast<int>(usable.size()) >= 3 * options.fit_frames) continue;
         if (best < 0 || nearest[i] > nearest[best]) best = i;
       }
       if (best < 0) break;
-      chosen.push_back(best);
+      order.push_back(best);
     }
-    std::sort(chosen.begin(), chosen.end());
   }
   for (int i = 0; i < num_candidates; ++i) {
-    if (std::find(chosen.begin(), chosen.end(), i) == chosen.end()) release(&candidates[i]);
+    if (std::find(order.begin(), order.end(), i) == order.end()) release(&candidates[i]);
   }
-  for (const int i : chosen) {
-    CandidateFrame& c = candidates[i];
-    MOCAP_ASSIGN_OR_RETURN(c.masks, frame_masks->Masks(c.k, true));
-    MOCAP_ASSIGN_OR_RETURN(c.caster, RayCaster::Create(c.hull.mesh, MeshMotion::kStatic));
-    MOCAP_ASSIGN_OR_RETURN(SilhouetteTarget target, SilhouetteTarget::Create(cameras, c.masks));
-    c.target = std::make_unique<SilhouetteTarget>(std::move(target));
-  }
+  auto prepare = [&](CandidateFrame* c) -> Status {
+    MOCAP_ASSIGN_OR_RETURN(c->masks, frame_masks->Masks(c->k, true));
+    MOCAP_ASSIGN_OR_RETURN(c->caster, RayCaster::Create(c->hull.mesh, MeshMotion::kStatic));
+    MOCAP_ASSIGN_OR_RETURN(SilhouetteTarget target, SilhouetteTarget::Create(cameras, c->masks));
+    c->target = std::make_unique<SilhouetteTarget>(std::move(target));
+    return Status::Ok();
+  };
+  auto set_aside = [&](CandidateFrame* c) {
+    release(c);
+    c->caster.reset();
+    c->target.reset();
+  };
 
   // The template, and the template at the estimated stature.
   const ShapeParams base_shape;
@@ -283,39 +297,83 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
   initial_shape.stature = std::clamp(report.stature_estimate, 1.2, 2.3);
   MOCAP_ASSIGN_OR_RETURN(const BodyModel initial_body, reshaper.Reshape(initial_shape));
 
-  // Pose from nothing in every fit frame.
+  // Pose from nothing in every fit frame; frames that agree far less than the others are set
+  // aside and replaced by spare frames of the sampling order.
   const auto t_init = Clock::now();
-  std::vector<ShapeFitFrame> fit_frames;
-  std::vector<FitFrameReport> frame_reports;
-  for (size_t j = 0; j < chosen.size(); ++j) {
-    if (progress.Cancelled()) return Cancelled("fit: cancelled");
-    const CandidateFrame& c = candidates[chosen[j]];
+  const int first_count = std::min<int>(options.fit_frames, order.size());
+  std::vector<PoseInitResult> found_at(num_candidates);
+  auto initialise = [&](int i) -> Status {
+    CandidateFrame& c = candidates[i];
+    MOCAP_RETURN_IF_ERROR(prepare(&c).WithContext("fit: frame " + std::to_string(c.frame)));
     PoseInitData data;
     data.hull = &c.hull.mesh;
     data.hull_caster = c.caster.get();
     data.target = c.target.get();
     auto found = InitialisePose(initial_body, data, options.init);
     if (!found.ok()) return found.status().WithContext("fit: frame " + std::to_string(c.frame));
+    found_at[i] = std::move(found).value();
+    return Status::Ok();
+  };
+  for (int j = 0; j < first_count; ++j) {
+    if (progress.Cancelled()) return Cancelled("fit: cancelled");
+    MOCAP_RETURN_IF_ERROR(initialise(order[j]));
+    progress.Report("pose", static_cast<double>(j + 1) / first_count,
+                    "frame " + std::to_string(candidates[order[j]].frame) + ": mean IoU " +
+                        std::to_string(found_at[order[j]].score.mean_iou));
+  }
+  {
+    std::vector<double> ious;
+    for (int j = 0; j < first_count; ++j) ious.push_back(found_at[order[j]].score.mean_iou);
+    std::nth_element(ious.begin(), ious.begin() + ious.size() / 2, ious.end());
+    report.reject_below_iou = ious[ious.size() / 2] - options.reject_iou_margin;
+  }
+  std::vector<int> chosen;
+  auto judge = [&](int i) {
+    const PoseInitResult& f = found_at[i];
+    if (f.score.mean_iou >= report.reject_below_iou) {
+      chosen.push_back(i);
+      return;
+    }
+    report.rejected.push_back({candidates[i].frame, f.score.mean_iou, f.source});
+    set_aside(&candidates[i]);
+  };
+  for (int j = 0; j < first_count; ++j) judge(order[j]);
+  for (size_t j = first_count; j < order.size() && static_cast<int>(chosen.size()) < first_count;
+       ++j) {
+    if (progress.Cancelled()) return Cancelled("fit: cancelled");
+    MOCAP_RETURN_IF_ERROR(initialise(order[j]));
+    progress.Report("pose", 1.0,
+                    "spare frame " + std::to_string(candidates[order[j]].frame) + ": mean IoU " +
+                        std::to_string(found_at[order[j]].score.mean_iou));
+    judge(order[j]);
+  }
+  for (size_t j = 0; j < order.size(); ++j) {
+    const int i = order[j];
+    if (std::find(chosen.begin(), chosen.end(), i) == chosen.end()) set_aside(&candidates[i]);
+  }
+  std::sort(chosen.begin(), chosen.end());
+  std::vector<ShapeFitFrame> fit_frames;
+  std::vector<FitFrameReport> frame_reports;
+  for (const int i : chosen) {
+    const CandidateFrame& c = candidates[i];
+    const PoseInitResult& found = found_at[i];
     ShapeFitFrame f;
     f.frame = c.frame;
     f.hull = &c.hull.mesh;
     f.hull_caster = c.caster.get();
     f.target = c.target.get();
-    f.q = found->q;
+    f.q = found.q;
     fit_frames.push_back(f);
     FitFrameReport fr;
     fr.frame = c.frame;
-    fr.q = found->q;
-    fr.score = found->score;
-    fr.init_seconds = found->seconds;
-    fr.init_source = found->source;
+    fr.q = found.q;
+    fr.score = found.score;
+    fr.init_seconds = found.seconds;
+    fr.init_source = found.source;
     fr.hull_volume = c.hull.volume;
     fr.hull_height = c.height;
-    fr.refinement = found->refinement;
+    fr.refinement = found.refinement;
     frame_reports.push_back(std::move(fr));
-    progress.Report(
-        "pose", static_cast<double>(j + 1) / chosen.size(),
-        "frame " + std::to_string(c.frame) + ": mean IoU " + std::to_string(found->score.mean_iou));
   }
   report.seconds_init = Seconds(t_init);
 
@@ -420,6 +478,13 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     j["joint_names"] = names;
   }
   j["candidate_frames"] = report.candidate_frames;
+  {
+    json rejected = json::array();
+    for (const RejectedFitFrame& r : report.rejected) {
+      rejected.push_back({{"frame", r.frame}, {"mean_iou", r.mean_iou}, {"init", r.init_source}});
+    }
+    j["frames_set_aside"] = {{"below_mean_iou", report.reject_below_iou}, {"frames", rejected}};
+  }
   json frames = json::array();
   std::vector<int> used;
   for (const FitFrameReport& fr : report.frames) {

@@ -10,7 +10,10 @@
 //      volume are skipped.
 //   3. Stature: the tallest candidate hull's height (hulls are tight at the top of the head).
 //   4. Pose from nothing in every fit frame (fit/pose_init.h), on the template reshaped to that
-//      stature.
+//      stature. A frame whose pose agrees with its silhouettes much less than the others' (mean
+//      IoU below their median by more than reject_iou_margin: an unusual pose the search did not
+//      find, such as a high kick or a kneel) would bend the shape to a wrong pose: it is set
+//      aside and the next frame of the sampling order is tried instead, up to spare_frames.
 //   5. Shape over the fit frames jointly (fit/shape_fit.h).
 //   6. Output in OUT: body.glb (the personalised, skinned and rigged model in its rest pose),
 //      body.obj (its rest surface), fit.json (shape parameters, the frames used, per frame the
@@ -50,6 +53,11 @@ struct FitStageOptions {
   // [0.02, 0.25].
   double min_volume = 0.02;
   double max_volume = 0.25;
+  // A fit frame whose pose from nothing has a mean IoU below the median of the fit frames' by
+  // more than this is not fitted, >= 0; default 0.1.
+  double reject_iou_margin = 0.1;
+  // Further frames, in the sampling order, tried in place of those set aside, >= 0; default 5.
+  int spare_frames = 5;
   PoseInitOptions init;        // pose from nothing
   ShapeFitOptions shape;       // the shape fit
   bool personalise = true;     // fit the shape (false: poses only, on the stature-scaled template)
@@ -70,12 +78,21 @@ struct FitFrameReport {
   PoseRefineResult refinement;  // the last refinement's residuals
 };
 
+// A frame set aside because its pose from nothing agreed too little with its silhouettes.
+struct RejectedFitFrame {
+  int frame = 0;
+  double mean_iou = 0;
+  std::string init_source;
+};
+
 struct FitStageReport {
   ShapeParams shape;
   double stature_estimate = 0;  // from the hulls (m)
   double stature = 0;           // of the personalised body: floor to the top of its head (m)
   std::vector<FitFrameReport> frames;
-  std::vector<int> candidate_frames;  // capture frame numbers examined
+  std::vector<RejectedFitFrame> rejected;  // in the order they were tried
+  double reject_below_iou = 0;             // the threshold the fit frames were held to
+  std::vector<int> candidate_frames;       // capture frame numbers examined
   std::vector<std::string> cameras;
   BodyModel body;  // the personalised body
   double seconds = 0;

@@ -393,60 +393,145 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
     const int ankle[2] = {skeleton.Find("left_ankle"), skeleton.Find("right_ankle")};
     if (head_site >= 0 && hand_site[0] >= 0 && hand_site[1] >= 0 && ankle[0] >= 0 &&
         ankle[1] >= 0 && result.extremities.size() >= 3) {
-      std::vector<Vec3> ext = result.extremities;
-      std::sort(ext.begin(), ext.end(), [](const Vec3& a, const Vec3& b) { return a.z() > b.z(); });
-      const double height = ext.front().z() - floor_z;
-      const Vec3 head = ext.front();
-      std::vector<Vec3> feet, hands;
-      for (size_t i = 1; i < ext.size(); ++i) {
-        if (ext[i].z() - floor_z < 0.25 * height && feet.size() < 2) {
-          feet.push_back(ext[i]);
-        } else if (hands.size() < 2) {
-          hands.push_back(ext[i]);
-        }
+      // ext: highest first; rank: each one's place in the extremities' order (farthest along
+      // the surface from the centre first).
+      std::vector<int> by_height(result.extremities.size());
+      std::iota(by_height.begin(), by_height.end(), 0);
+      std::sort(by_height.begin(), by_height.end(), [&](int a, int b) {
+        return result.extremities[a].z() > result.extremities[b].z();
+      });
+      std::vector<Vec3> ext;
+      std::vector<int> rank;
+      for (const int i : by_height) {
+        ext.push_back(result.extremities[i]);
+        rank.push_back(i);
       }
+      const double height = ext.front().z() - floor_z;
+      const int toe_site[2] = {skeleton.FindSite("left_toe_tip"),
+                               skeleton.FindSite("right_toe_tip")};
       const double ankle_height =
           skeleton.RestPosition(ankle[0]).z() - model.rest_mesh.V.col(2).minCoeff();
-      for (int h = 0; h < options.headings; ++h) {
-        const double heading = 2 * kPi * h / options.headings;
-        // The subject's left at this heading (the rest pose's left is +X).
-        const Vec3 left_axis(std::cos(heading), std::sin(heading), 0);
-        Eigen::VectorXd q0 = model.RestPose();
-        q0[yaw] = heading;
-        StandOn(model, centre, floor_z, &q0);
-        std::vector<PointTarget> targets;
-        PointTarget t;
-        t.site = head_site;
-        t.joint = skeleton.sites()[head_site].joint;
-        t.target = head;
-        targets.push_back(t);
-        auto assign = [&](const std::vector<Vec3>& points, auto&& make) {
-          if (points.size() == 2) {
-            const bool first_left = points[0].dot(left_axis) > points[1].dot(left_axis);
-            make(0, points[first_left ? 0 : 1]);
-            make(1, points[first_left ? 1 : 0]);
+      // Labellings of the extremities (indices into ext, highest first). The head is the
+      // highest, or the second highest when a raised hand is above it; the lowest of the rest
+      // is a foot; the other foot is the next lowest, or one of the two after it (a knee
+      // raised or a leg kicked puts a foot as high as a hand); the hands are the two of the
+      // rest farthest along the surface from the centre (a shoulder or an elbow that sticks
+      // out is nearer). Each labelling is solved at every heading.
+      auto dof_of = [&](const std::string& name) {
+        const auto it = dof.find(name);
+        return it != dof.end() ? it->second : -1;
+      };
+      const int hip_flexion[2] = {dof_of("left_hip.flexion"), dof_of("right_hip.flexion")};
+      const int knee_flexion[2] = {dof_of("left_knee.flexion"), dof_of("right_knee.flexion")};
+      struct Labelling {
+        int head = 0;
+        std::vector<int> feet, hands;
+      };
+      std::vector<Labelling> labellings;
+      const int m = static_cast<int>(ext.size());
+      for (int head = 0; head < std::min(2, m); ++head) {
+        if (head > 0 && ext[head].z() - floor_z < 0.6 * height) continue;
+        std::vector<int> rest;  // lowest first
+        for (int i = m - 1; i >= 0; --i) {
+          if (i != head) rest.push_back(i);
+        }
+        if (rest.empty()) continue;
+        for (int second = 1; second <= 3; ++second) {
+          Labelling l;
+          l.head = head;
+          l.feet.push_back(rest[0]);
+          if (second < static_cast<int>(rest.size())) {
+            if (ext[rest[second]].z() - floor_z > 0.75 * height) continue;
+            l.feet.push_back(rest[second]);
+          } else if (second > 1) {
+            continue;
           }
-        };
-        assign(feet, [&](int side, const Vec3& p) {
-          PointTarget f;
-          f.joint = ankle[side];
-          f.target = p + Vec3(0, 0, ankle_height);
-          f.weight = 0.7;
-          targets.push_back(f);
-        });
-        assign(hands, [&](int side, const Vec3& p) {
-          PointTarget f;
-          f.site = hand_site[side];
-          f.joint = skeleton.sites()[hand_site[side]].joint;
-          f.target = p;
-          targets.push_back(f);
-        });
-        if (targets.size() < 3) continue;
-        Candidate c;
-        c.h.source = "extremities";
-        c.h.heading = heading;
-        c.h.q = SolveIk(skeleton, q0, targets, 40);
-        candidates.push_back(std::move(c));
+          std::vector<int> others;
+          for (int k = 1; k < static_cast<int>(rest.size()); ++k) {
+            if (k != second) others.push_back(rest[k]);
+          }
+          std::sort(others.begin(), others.end(), [&](int a, int b) { return rank[a] < rank[b]; });
+          for (size_t k = 0; k < others.size() && k < 2; ++k) l.hands.push_back(others[k]);
+          labellings.push_back(std::move(l));
+        }
+      }
+      for (size_t li = 0; li < labellings.size(); ++li) {
+        const Labelling& l = labellings[li];
+        for (int h = 0; h < options.headings; ++h) {
+          const double heading = 2 * kPi * h / options.headings;
+          // The subject's left at this heading (the rest pose's left is +X).
+          const Vec3 left_axis(std::cos(heading), std::sin(heading), 0);
+          Eigen::VectorXd q0 = model.RestPose();
+          q0[yaw] = heading;
+          StandOn(model, centre, floor_z, &q0);
+          std::vector<PointTarget> targets;
+          bool raised[2] = {false, false};
+          PointTarget t;
+          t.site = head_site;
+          t.joint = skeleton.sites()[head_site].joint;
+          t.target = ext[l.head];
+          targets.push_back(t);
+          // Two points go to the sides by which is further left; one point to the side it is
+          // on, seen from the hull's centre.
+          auto assign = [&](const std::vector<int>& points, auto&& make) {
+            if (points.size() == 2) {
+              const Vec3& a = ext[points[0]];
+              const Vec3& b = ext[points[1]];
+              const bool first_left = a.dot(left_axis) > b.dot(left_axis);
+              make(0, first_left ? a : b);
+              make(1, first_left ? b : a);
+            } else if (points.size() == 1) {
+              const Vec3& a = ext[points[0]];
+              make((a - centre).dot(left_axis) > 0 ? 0 : 1, a);
+            }
+          };
+          assign(l.feet, [&](int side, const Vec3& p) {
+            PointTarget f;
+            f.weight = 0.7;
+            if (p.z() - floor_z < 0.12 || toe_site[side] < 0) {
+              // A foot at the floor: its ankle above the point.
+              f.joint = ankle[side];
+              f.target = p + Vec3(0, 0, ankle_height);
+            } else {
+              // A raised foot: the extremity is its toe tip.
+              raised[side] = true;
+              f.site = toe_site[side];
+              f.joint = skeleton.sites()[toe_site[side]].joint;
+              f.target = p;
+            }
+            targets.push_back(f);
+          });
+          assign(l.hands, [&](int side, const Vec3& p) {
+            PointTarget f;
+            f.site = hand_site[side];
+            f.joint = skeleton.sites()[hand_site[side]].joint;
+            f.target = p;
+            targets.push_back(f);
+          });
+          if (targets.size() < 3) continue;
+          Candidate c;
+          c.h.source = "extremities:" + std::to_string(li);
+          c.h.heading = heading;
+          c.h.q = SolveIk(skeleton, q0, targets, 40);
+          candidates.push_back(std::move(c));
+          // A raised foot's toe does not tell a raised knee (thigh forwards, shank down) from
+          // a kick (the leg straight): solved from a straight leg the knee stays straight, so
+          // the raised legs are also solved from a bent seed.
+          if (raised[0] || raised[1]) {
+            Eigen::VectorXd bent = q0;
+            for (int side = 0; side < 2; ++side) {
+              if (!raised[side] || hip_flexion[side] < 0 || knee_flexion[side] < 0) continue;
+              bent[hip_flexion[side]] = 1.3;
+              bent[knee_flexion[side]] = 1.7;
+            }
+            bent = ClampToLimits(skeleton, bent);
+            Candidate b;
+            b.h.source = "extremities:" + std::to_string(li) + " knee up";
+            b.h.heading = heading;
+            b.h.q = SolveIk(skeleton, bent, targets, 40);
+            candidates.push_back(std::move(b));
+          }
+        }
       }
     }
   }

@@ -5,12 +5,15 @@
 // 1. Locate: the hull's centroid and extent give the body's place on the floor and its height.
 // 2. Parts (§2.3): the hull's extremities, the vertices farthest along the surface (geodesic
 //    distance over the mesh's edges) from the hull's centre that are local maxima over a radius
-//    of a hand's size, are the candidates for the head, hands and feet: the highest is the
-//    head, the lowest two the feet, the others hands.
+//    of a hand's size, are the candidates for the head, hands and feet. They are labelled in a
+//    few ways: the head is the highest or (below a raised hand) the second highest, the lowest
+//    of the rest a foot, the other foot the next lowest or one of the two after it (a raised
+//    knee or a kick), the two others farthest along the surface hands.
 // 3. Hypotheses: for each of `headings` root headings, every pose of a small library (standing,
 //    arms down or raised, walking steps either way) with the body stood on the floor at the
-//    hull's centre, and one pose by inverse kinematics from the extremities (§3.3.2) with the
-//    left and right sides assigned by that heading. All are scored by silhouette agreement
+//    hull's centre, and for each labelling a pose by inverse kinematics from the extremities
+//    (§3.3.2) with the left and right sides assigned by that heading; a raised foot is also
+//    solved with its knee bent. All are scored by silhouette agreement
 //    (fit/silhouette_score.h: IoU and contour distance at the search resolution), in parallel.
 // 4. Search: the best `refine_candidates` are refined (fit/pose_refine.h: hull and silhouette
 //    terms) briefly, rescored, and the best `final_candidates` refined fully. Each finalist is
@@ -53,7 +56,7 @@ struct PoseInitOptions {
 
 // One scored hypothesis, for reports.
 struct PoseHypothesis {
-  std::string source;       // "library:<name>", "extremities", "mirror of ..."
+  std::string source;       // "library:<name>", "extremities:<labelling>", "mirror of ..."
   double heading = 0;       // root yaw it started from (radians)
   double initial_cost = 0;  // silhouette cost before refinement (search resolution)
   double cost = 0;          // after the refinement it got (equal to initial_cost if none)

@@ -246,6 +246,74 @@ TEST(FitStageTest, MakeHumanSubject) {
   EXPECT_LE(acc.joint_offset_free, 0.025);
 }
 
+// An upright box of the given footprint and height standing on the floor at (x, y).
+TriMesh Box(double x, double y, double width, double depth, double height) {
+  TriMesh m;
+  m.V.resize(8, 3);
+  for (int i = 0; i < 8; ++i) {
+    m.V.row(i) << x + ((i & 1) ? 0.5 : -0.5) * width, y + ((i & 2) ? 0.5 : -0.5) * depth,
+        (i & 4) ? height : 0.0;
+  }
+  m.F.resize(12, 3);
+  m.F << 0, 2, 1, 1, 2, 3, 4, 5, 6, 5, 7, 6, 0, 1, 4, 1, 5, 4, 2, 6, 3, 3, 6, 7, 0, 4, 2, 2, 4,
+      6, 1, 3, 5, 3, 7, 5;
+  return m;
+}
+
+// A frame whose silhouettes are not a person's (a box of a person's volume) has a hull the fit
+// accepts, but no pose agrees with it: the frame is set aside and a spare frame fitted instead,
+// so the shape is not bent to it.
+TEST(FitStageTest, AFrameNoPoseExplainsIsSetAsideForASpare) {
+  SynthOptions so;
+  so.out_dir = ScratchDir("fit_stage_test_set_aside");
+  fs::remove_all(so.out_dir);
+  so.num_frames = 12;
+  so.rig.width = so.rig.height = 512;
+  so.rig.focal_length_px = 430.0 / 2;
+  so.write_truth_meshes = false;
+  auto synth = WriteSyntheticCapture(so);
+  ASSERT_TRUE(synth.ok()) << synth.status().ToString();
+  // Frame 6: a box 0.4 x 0.3 m and 1.5 m tall where the subject stands, in every view.
+  constexpr int kBad = 6;
+  std::ifstream in(so.out_dir / "truth" / "joints.json");
+  const json truth = json::parse(in);
+  const std::vector<double> pelvis = truth["frames"][kBad]["joints"][0].get<std::vector<double>>();
+  auto cameras = ReadCaptureCalibration(so.out_dir / "truth" / "cameras");
+  ASSERT_TRUE(cameras.ok()) << cameras.status().ToString();
+  const TriMesh box = Box(pelvis[0], pelvis[1], 0.4, 0.3, 1.5);
+  for (const Camera& cam : *cameras) {
+    ASSERT_TRUE(cv::imwrite((so.out_dir / "masks" / cam.name / "000006.png").string(),
+                            RasteriseSilhouette(cam, box)));
+  }
+  auto capture = Capture::Open(so.out_dir);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  FitStageOptions fo;
+  fo.fit_frames = 4;
+  fo.candidate_frames = 12;
+  fo.write_overlays = false;
+  auto report = RunFit(*capture, fo, so.out_dir / "fit");
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  std::printf("threshold: mean IoU %.3f\n", report->reject_below_iou);
+  for (const RejectedFitFrame& r : report->rejected) {
+    std::printf("set aside: frame %d, mean IoU %.3f, from %s\n", r.frame, r.mean_iou,
+                r.init_source.c_str());
+  }
+  for (const FitFrameReport& f : report->frames) {
+    std::printf("fitted: frame %d, mean IoU %.3f\n", f.frame, f.score.mean_iou);
+    EXPECT_NE(f.frame, kBad);
+  }
+  // The box is far from every pose in the sampling's descriptor, so it is among the frames
+  // tried; it must be the one set aside, and a spare must take its place.
+  ASSERT_EQ(report->rejected.size(), 1u);
+  EXPECT_EQ(report->rejected[0].frame, kBad);
+  EXPECT_EQ(report->frames.size(), 4u);
+  // fit.json lists it.
+  std::ifstream fit_in(so.out_dir / "fit" / "fit.json");
+  const json fit = json::parse(fit_in);
+  ASSERT_EQ(fit["frames_set_aside"]["frames"].size(), 1u);
+  EXPECT_EQ(fit["frames_set_aside"]["frames"][0]["frame"].get<int>(), kBad);
+}
+
 TEST(FitStageTest, CaptureWithoutAPersonIsAClearError) {
   // Masks all empty: no hull of a person's volume in any frame.
   SynthOptions so;

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <random>
 #include <vector>
@@ -122,8 +123,8 @@ TEST_F(PoseInitTest, MirrorPoseIsAnInvolutionAndMirrorsTheJoints) {
 // the motion) seen by `cameras`; returns how many were found within `tolerance` (m, mean joint
 // error).
 int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& poses,
-                   const std::vector<Camera>& cameras, int trials, double tolerance,
-                   uint32_t seed, const char* label);
+                   const std::vector<Camera>& cameras, int trials, double tolerance, uint32_t seed,
+                   const char* label);
 
 TEST_F(PoseInitTest, FindsThePoseFromRandomPlacementsAndHeadings) {
   // The requirement: from 20 random placements and headings, at least 19 converge. The same body
@@ -140,8 +141,8 @@ TEST_F(PoseInitTest, FourViewsInsteadOfEight) {
 }
 
 int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& poses,
-                   const std::vector<Camera>& cameras, int trials, double tolerance,
-                   uint32_t seed, const char* label) {
+                   const std::vector<Camera>& cameras, int trials, double tolerance, uint32_t seed,
+                   const char* label) {
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> place(-0.5, 0.5), turn(-kPi, kPi);
   std::uniform_int_distribution<int> pick(0, static_cast<int>(poses.size()) - 1);
@@ -175,9 +176,63 @@ int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& po
                 found->source.c_str(), found->seconds);
     if (error < tolerance) ++converged;
   }
-  std::printf("%s: converged %d of %d, mean error %.1f mm, mean %.2f s a frame\n", label,
-              converged, trials, 1000 * total_error / trials, total_seconds / trials);
+  std::printf("%s: converged %d of %d, mean error %.1f mm, mean %.2f s a frame\n", label, converged,
+              trials, 1000 * total_error / trials, total_seconds / trials);
   return converged;
+}
+
+// Poses the walking motion never takes, where the highest extremity is not the head or a foot
+// is as high as a hand: a hand raised above the head, a knee raised to the hip, a leg kicked
+// forwards. Each at three places and headings must be found like the motion's poses.
+TEST_F(PoseInitTest, FindsAHandAboveTheHeadARaisedKneeAndAKick) {
+  const Skeleton& sk = body_->skeleton;
+  const std::vector<std::string> names = sk.DofNames();
+  auto pose = [&](const std::vector<std::pair<std::string, double>>& values) {
+    Eigen::VectorXd q = body_->RestPose();
+    for (const auto& [name, value] : values) {
+      const auto it = std::find(names.begin(), names.end(), name);
+      EXPECT_NE(it, names.end()) << name;
+      if (it != names.end()) q[it - names.begin()] = value;
+    }
+    return q;
+  };
+  const std::vector<std::pair<const char*, Eigen::VectorXd>> poses = {
+      {"hand above the head",
+       pose({{"right_shoulder.abduction", 2.2}, {"left_shoulder.abduction", -0.65}})},
+      {"raised knee", pose({{"left_hip.flexion", 1.6},
+                            {"left_knee.flexion", 1.9},
+                            {"left_shoulder.abduction", -0.6},
+                            {"right_shoulder.abduction", -0.6}})},
+      {"kick", pose({{"right_hip.flexion", 1.3},
+                     {"right_knee.flexion", 0.2},
+                     {"left_shoulder.abduction", -0.4},
+                     {"right_shoulder.abduction", -0.4},
+                     {"left_shoulder.flexion", 0.5}})},
+  };
+  const double places[3][3] = {{0.3, -0.2, 0.4}, {-0.4, 0.1, 2.3}, {0.1, 0.4, -1.9}};
+  for (const auto& [label, rest_q] : poses) {
+    for (const auto& place : places) {
+      Eigen::VectorXd truth = rest_q;
+      truth[0] = place[0];
+      truth[1] = place[1];
+      truth[3] = place[2];
+      truth[2] = 0;
+      truth[2] = -body_->PosedVertices(truth).col(2).minCoeff();  // stood on the floor
+      const Frame frame = MakeFrame(truth, *cameras_);
+      ASSERT_NE(frame.caster, nullptr);
+      ASSERT_NE(frame.target, nullptr);
+      PoseInitData data;
+      data.hull = &frame.hull.mesh;
+      data.hull_caster = frame.caster.get();
+      data.target = frame.target.get();
+      auto found = InitialisePose(*body_, data);
+      ASSERT_TRUE(found.ok()) << found.status().ToString();
+      const double error = JointError(found->q, truth);
+      std::printf("%s at heading %.1f: joint error %.1f mm, IoU mean %.3f, from %s\n", label,
+                  place[2], 1000 * error, found->score.mean_iou, found->source.c_str());
+      EXPECT_LT(error, 0.025) << label << " at heading " << place[2];
+    }
+  }
 }
 
 TEST_F(PoseInitTest, MissingInputsAreErrors) {
