@@ -917,17 +917,20 @@ SilhouetteScore ScoreMesh(const SilhouetteTarget& target, const TriMesh& posed_m
 cv::Mat RenderModelMask(const SilhouetteTarget& target, int v, const TriMesh& posed_mesh,
                         ScoreResolution resolution) {
   const SilhouetteTarget::Impl& t = TargetImpl(target);
-  SilhouetteScratch scratch;
+  // The thread's scratch, as ScoreMesh's: the mesh's edge topology and the buffers are kept
+  // from call to call (a shape fit renders every view of every frame each iteration).
+  thread_local SilhouetteScratch scratch;
   ScratchData* s = &ScratchImpl(&scratch);
   const Level& L = resolution == ScoreResolution::kFull ? t.views[v].full : t.views[v].search;
   cv::Mat& m = ModelBuffer(L, resolution, s);
-  if (MeshIsUsable(posed_mesh)) {
-    const bool have_caster =
-        t.options.renderer == ModelMaskRenderer::kEmbree && PrepareCaster(posed_mesh, s);
-    PrepareTopology(posed_mesh, t.options, s);
-    RenderLevel(L, posed_mesh, t.options, have_caster, s, &m);
-  }
-  return m;
+  if (!MeshIsUsable(posed_mesh)) return cv::Mat::zeros(m.size(), CV_8UC1);
+  const bool have_caster =
+      t.options.renderer == ModelMaskRenderer::kEmbree && PrepareCaster(posed_mesh, s);
+  PrepareTopology(posed_mesh, t.options, s);
+  const cv::Rect box = RenderLevel(L, posed_mesh, t.options, have_caster, s, &m);
+  cv::Mat out = m.clone();
+  if (!box.empty()) m(box).setTo(cv::Scalar(0));  // the buffer stays zero between uses
+  return out;
 }
 
 }  // namespace mocap

@@ -139,6 +139,12 @@ TrackStageOptions::TrackStageOptions() {
   refine.outer_iterations = 2;
   refine.solver_iterations = 8;
   refine.temporal_weight = 2e-4;
+  // Half the fit's vertex samples in the data terms: every 8th model vertex (about 800) and
+  // every 64th hull vertex (about 500 of a 1.5 cm hull). Measured on the track tests and the
+  // MakeHuman 12_03 clip: the same MPJPE within 0.7 mm (12_03: 27.7 mm either way), tracking
+  // about a quarter faster.
+  refine.model_vertex_stride = 8;
+  refine.hull_vertex_stride = 64;
   refine.threads = 0;
   // The residuals reported per frame are those of the last pass's correspondences at the
   // result: a correspondence search less per solve (about 13 ms a frame), the same poses.
@@ -154,6 +160,9 @@ Status TrackStageOptions::Validate() const {
     return bad("key_frame_interval", "must be 0 (none) or >= 2");
   }
   if (!(rekey_iou >= 0 && rekey_iou <= 1)) return bad("rekey_iou", "must be in [0, 1]");
+  if (boundary_stride < 1 || boundary_stride > 1000) {
+    return bad("boundary_stride", "must be in [1, 1000]");
+  }
   if (!(rekey_drop >= 0 && rekey_drop <= 1)) return bad("rekey_drop", "must be in [0, 1]");
   if (rekey_wait < 1) return bad("rekey_wait", "must be >= 1");
   if (rescue_passes < 0) return bad("rescue_passes", "must be >= 0");
@@ -287,7 +296,10 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     // The solver's data (the masks' distance transforms, the hull's Embree scene) count as
     // tracking.
     const auto p0 = Clock::now();
-    MOCAP_ASSIGN_OR_RETURN(SilhouetteTarget target, SilhouetteTarget::Create(cameras, f->masks));
+    SilhouetteTargetOptions target_options;
+    target_options.boundary_stride = options.boundary_stride;
+    MOCAP_ASSIGN_OR_RETURN(SilhouetteTarget target,
+                           SilhouetteTarget::Create(cameras, f->masks, target_options));
     f->target = std::make_unique<SilhouetteTarget>(std::move(target));
     f->usable = f->hull.mesh.num_faces() > 0;
     if (!options.write_hulls_to.empty()) {

@@ -88,6 +88,10 @@ struct TrackStageOptions {
   // views do not see (a reflection, a shadow, a bystander in one view) before the solve and the
   // scoring (recon/hull/mask_support.h); default on.
   bool consistent_masks = true;
+  // Every n-th boundary pixel of each mask casts a silhouette ray in the solve (the silhouette
+  // target's boundary_stride), >= 1; default 8 (the fit's is 4: a frame moves little from the
+  // prediction, and half the rays cost half the time for the same accuracy).
+  int boundary_stride = 8;
   ImageMotionOptions image_motion_options;  // its samples
   DriftCorrectionOptions drift;             // the windowed batch solve of a drift correction
   int threads = 0;                          // worker threads, 0 = all cores, default 0

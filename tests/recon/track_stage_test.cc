@@ -493,6 +493,9 @@ TEST(TrackStageTest, BadOptionsAndPosesAreClearErrors) {
   o.rekey_wait = 0;
   EXPECT_NE(o.Validate().message().find("rekey_wait"), std::string::npos);
   o = TrackStageOptions();
+  o.boundary_stride = 0;
+  EXPECT_NE(o.Validate().message().find("boundary_stride"), std::string::npos);
+  o = TrackStageOptions();
   o.drift.iterations = 0;
   EXPECT_NE(o.Validate().message().find("drift correction: iterations"), std::string::npos)
       << o.Validate().message();
