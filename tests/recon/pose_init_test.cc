@@ -183,8 +183,9 @@ int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& po
 
 // Poses the walking motion never takes, where the highest extremity is not the head or a foot
 // is as high as a hand: a hand raised above the head, a knee raised to the hip, a leg kicked
-// forwards. Each at three places and headings must be found like the motion's poses.
-TEST_F(PoseInitTest, FindsAHandAboveTheHeadARaisedKneeAndAKick) {
+// forwards; and a kneel, far below the standing height. Each at three places and headings must
+// be found like the motion's poses.
+TEST_F(PoseInitTest, FindsAHandAboveTheHeadARaisedKneeAKickAndAKneel) {
   const Skeleton& sk = body_->skeleton;
   const std::vector<std::string> names = sk.DofNames();
   auto pose = [&](const std::vector<std::pair<std::string, double>>& values) {
@@ -208,6 +209,15 @@ TEST_F(PoseInitTest, FindsAHandAboveTheHeadARaisedKneeAndAKick) {
                      {"left_shoulder.abduction", -0.4},
                      {"right_shoulder.abduction", -0.4},
                      {"left_shoulder.flexion", 0.5}})},
+      {"kneeling on the left knee", pose({{"left_hip.flexion", 0.35},
+                                          {"left_knee.flexion", 1.9},
+                                          {"left_ankle.dorsiflexion", -0.4},
+                                          {"right_hip.flexion", 1.25},
+                                          {"right_knee.flexion", 1.4},
+                                          {"spine.flexion", 0.3},
+                                          {"left_shoulder.abduction", -0.5},
+                                          {"right_shoulder.abduction", -0.3},
+                                          {"right_shoulder.flexion", 0.6}})},
   };
   const double places[3][3] = {{0.3, -0.2, 0.4}, {-0.4, 0.1, 2.3}, {0.1, 0.4, -1.9}};
   for (const auto& [label, rest_q] : poses) {
