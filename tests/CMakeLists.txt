@@ -42,6 +42,7 @@ add_test(NAME cli_test
 set_tests_properties(cli_test PROPERTIES TIMEOUT 300)
 mocap_add_test(recon_visual_hull_test SOURCES recon/visual_hull_test.cc DEPS mocap_recon)
 mocap_add_test(recon_real_hull_test SOURCES recon/real_hull_test.cc DEPS mocap_recon)
+mocap_add_test(recon_real_fit_test SOURCES recon/real_fit_test.cc DEPS mocap_recon)
 mocap_add_test(recon_silhouette_score_test SOURCES recon/silhouette_score_test.cc DEPS mocap_recon)
 mocap_add_test(recon_pose_refine_test SOURCES recon/pose_refine_test.cc DEPS mocap_recon)
 mocap_add_test(recon_pose_init_test SOURCES recon/pose_init_test.cc DEPS mocap_recon)

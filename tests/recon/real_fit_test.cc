@@ -1,0 +1,73 @@
+// The fit on real video: the Pose2Sim four-camera demo (one person, a bystander at the edge of
+// the room, no background plates), silhouettes from the learned background model. Where the
+// person stands still the learned background takes in part of them and those frames' masks lose
+// the chest or a leg; the pose from nothing cannot agree with them, and the fit must set them
+// aside rather than bend the body to them. Skipped when the third-party data is absent.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <string>
+
+#include "recon/capture/capture.h"
+#include "recon/fit/fit_stage.h"
+#include "tests/support/demo_capture.h"
+#include "tests/support/test_data.h"
+
+namespace mocap {
+namespace {
+
+namespace fs = std::filesystem;
+
+using testing::kPose2SimDemo;
+using testing::MakeDemoCapture;
+
+TEST(RealFit, TheDemoSubjectIsFittedInTheFramesItsMasksShow) {
+  MOCAP_REQUIRE_SHARED_FILE(calib, std::string(kPose2SimDemo) + "/calibration/Calib.qca.txt");
+  MOCAP_REQUIRE_SHARED_FILE(video, std::string(kPose2SimDemo) + "/videos/cam01.mp4");
+  auto dir = MakeDemoCapture(calib, video.parent_path(), "real_fit_capture");
+  ASSERT_TRUE(dir.ok()) << dir.status().ToString();
+  // Every other frame of the 100, as `mocap run CAPTURE --frames 0:100:2` reads them.
+  CaptureOptions co;
+  co.frame_step = 2;
+  auto capture = Capture::Open(*dir, co);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+
+  FitStageOptions fo;
+  fo.masks_from = MaskSource::kImages;
+  fo.fit_frames = 6;         // fewer than the default 10, to keep the test near a minute
+  fo.candidate_frames = 25;  // every other of the 50
+  fo.write_overlays = false;
+  auto report = RunFit(*capture, fo, testing::ScratchDir("real_fit_out"));
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  std::printf("stature %.3f m (hull estimate %.3f m), %.1f s; threshold mean IoU %.3f\n",
+              report->stature, report->stature_estimate, report->seconds, report->reject_below_iou);
+  for (const RejectedFitFrame& r : report->rejected) {
+    std::printf("set aside: frame %d, mean IoU %.3f, from %s\n", r.frame, r.mean_iou,
+                r.init_source.c_str());
+  }
+  double sum = 0;
+  for (const FitFrameReport& f : report->frames) {
+    std::printf("fitted: frame %d, mean IoU %.3f, min %.3f, from %s\n", f.frame, f.score.mean_iou,
+                f.score.min_iou, f.init_source.c_str());
+    sum += f.score.mean_iou;
+  }
+  ASSERT_FALSE(report->frames.empty());
+  const double mean = sum / report->frames.size();
+  // At least 4 of the 6 frames fitted (spares take the place of frames set aside, up to 5).
+  EXPECT_GE(report->frames.size(), 4u);
+  // An adult (the hull's top is the top of the head).
+  EXPECT_GE(report->stature, 1.55);
+  EXPECT_LE(report->stature, 1.95);
+  // The personalised body agrees with the masks of the frames it was fitted in. Without the
+  // frames set aside, the shape bent to the frames the learned background spoils: the run's mean
+  // IoU was 0.49 and no frame was valid (IoU >= 0.7); with them, the fitted frames reach
+  // 0.69-0.79 (the masks themselves miss parts of the body).
+  EXPECT_GE(mean, 0.68);
+  for (const FitFrameReport& f : report->frames) {
+    EXPECT_GE(f.score.mean_iou, 0.6) << "frame " << f.frame;
+  }
+}
+
+}  // namespace
+}  // namespace mocap
