@@ -183,6 +183,9 @@ Status TrackStageOptions::Validate() const {
   if (!(contact_release > 0 && std::isfinite(contact_release))) {
     return bad("contact_release", "must be > 0 (m)");
   }
+  if (!(contact_lift > 0 && std::isfinite(contact_lift))) {
+    return bad("contact_lift", "must be > 0 (m)");
+  }
   if (!(contact_weight >= 0 && std::isfinite(contact_weight))) {
     return bad("contact_weight", "must be finite and >= 0");
   }
@@ -464,7 +467,10 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
             // the place its contact began; lifting the foot pulls it away from both.
             const Eigen::Vector3d off = p - h->second;
             const double along = (off - floor_n.dot(off) * floor_n).norm();
-            if (height > options.contact_height || along > options.contact_release) continue;
+            if (height > std::min(options.contact_lift, options.contact_height) ||
+                along > options.contact_release) {
+              continue;
+            }
             at = h->second;
           } else if (height > options.contact_height || speed > options.contact_speed) {
             continue;

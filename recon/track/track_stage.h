@@ -6,9 +6,10 @@
 // through every view's mask boundary), joint limits as bounds, a temporal term towards the
 // prediction, and floor contacts: a foot found at the floor with near-zero speed is held to it,
 // n^T p = d (§4.2), and at the place along the floor where the contact began (so it does not
-// slide) until the data pull it more than contact_release away or off the floor. The frame's
-// agreement with the masks is measured by rendering the posed model; a frame below `lost_iou` is
-// marked invalid and the next one re-initialises from the global fit (recon/fit/pose_init.h).
+// slide) until the data pull it more than contact_release away or contact_lift off the floor. The
+// frame's agreement with the masks is measured by rendering the posed model; a frame below
+// `lost_iou` is marked invalid and the next one re-initialises from the global fit
+// (recon/fit/pose_init.h).
 //
 // Drift (§4.3): every key_frame_interval frames, and at a frame whose agreement fell below
 // `rekey_iou` (and by `rekey_drop` below that of the last key frame, or `rekey_wait` frames after
@@ -74,8 +75,13 @@ struct TrackStageOptions {
   double contact_height = 0.04;  // a foot's lowest point at most this above the floor (m)
   double contact_speed = 0.25;   // and its speed at most this (m/s), default 0.25
   // A held foot is released when the frame's data move it further than this along the floor
-  // from where its contact began (m), > 0; default 0.03.
-  double contact_release = 0.03;
+  // from where its contact began (m), > 0; default 0.015,
+  double contact_release = 0.015;
+  // or lift it more than this above the floor (m), > 0; default 0.02. A foot rolling onto its
+  // toes (the heel rising) leaves a contact this way before the hold drags its ankle along: on
+  // the MakeHuman 131_01 clip the release at contact_height (0.04) and 0.03 along let an ankle
+  // move 21 mm in a contact, against 4.7 mm now.
+  double contact_lift = 0.02;
   // Weight of the contact term (per m^2, over all the held points together), default 1000: a
   // held point 1 cm off costs as much as a 30 cm mean residual of a data term, so contacts act
   // as constraints.

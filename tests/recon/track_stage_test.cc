@@ -217,9 +217,9 @@ TEST(TrackStageTest, MakeHumanWalkingHoldsFeetStill) {
   MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
   MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
   const MotionAccuracy acc = TrackMakeHuman("track_stage_test_makehuman", "", 0);
-  // The bounds: every frame valid, MPJPE <= 30 mm (measured 28.7 mm), <= 15 mm after
-  // removing each joint's mean offset (measured 12.3 mm), contacts found in a walk and feet held
-  // during them (<= 1 cm of sliding; measured 0.3 mm in 35 contact frames). The raw MPJPE holds
+  // The bounds: every frame valid, MPJPE <= 30 mm (measured 28.6 mm), <= 15 mm after
+  // removing each joint's mean offset (measured 11.3 mm), contacts found in a walk and feet held
+  // during them (<= 1 cm of sliding; measured 0.2 mm in 25 contact frames). The raw MPJPE holds
   // the difference between the two rigs' joint centres (fit_stage_test: about 33 mm at the
   // fitted frames), which the offset-free figure removes.
   EXPECT_GE(acc.valid_share, 0.98);
@@ -258,9 +258,10 @@ TEST(TrackStageTest, DriftCorrectionsKeepHeldFeetStill) {
   std::printf("drift corrections: %d, %d of them over frames with feet held, %d as plain ramps\n",
               corrected, through_contacts, ramped);
   ASSERT_GE(through_contacts, 1) << "no correction was spread over held feet: nothing tested";
-  // Measured 0.4 mm of sliding and 13.9 mm offset-free (the ramp with each held frame re-solved
-  // on its own, which the batch solve replaced, gave 5.0 mm of sliding; the batch solve without
-  // its body prior, 17.2 mm offset-free, holding feet placed 2 cm off by moving the body).
+  // Measured 0.1 mm of sliding and 11.5 mm offset-free (13.9 mm before contacts ended at a 2 cm
+  // heel rise; the ramp with each held frame re-solved on its own, which the batch solve
+  // replaced, gave 5.0 mm of sliding; the batch solve without its body prior, 17.2 mm
+  // offset-free, holding feet placed 2 cm off by moving the body).
   EXPECT_LE(acc.slide_max, 0.002);
   EXPECT_LE(acc.offset_free, 0.015);
   EXPECT_GE(acc.valid_share, 0.98);
@@ -276,11 +277,14 @@ TEST(TrackStageTest, MakeHumanWithShapeTarget) {
   const MotionAccuracy acc =
       TrackMakeHuman("track_stage_test_makehuman_target",
                      "targets/universal-male-young-averagemuscle-minweight.target", 120);
-  // The bounds above but the raw MPJPE, printed and not asserted: measured 32.2 mm, of which the
-  // rigs' joint centres hold most; 12.1 mm offset-free, 0.6 mm of sliding in 22 contact frames.
+  // The bounds above but the raw MPJPE, printed and not asserted: measured 31.7 mm, of which the
+  // rigs' joint centres hold most; 10.4 mm offset-free, 0.1 mm of sliding in 9 contact frames.
   EXPECT_GE(acc.valid_share, 0.98);
   EXPECT_LE(acc.offset_free, 0.015);
-  EXPECT_GE(acc.contact_frames, 10);
+  // 8, not the walk test's 10: since a contact ends once the heel rises 2 cm (contact_lift),
+  // not 4, the contacts are shorter, and this clip has two flat stances (22 frames held before,
+  // 9 now). The bound still fails when no contact is found.
+  EXPECT_GE(acc.contact_frames, 8);
   EXPECT_LE(acc.slide_max, 0.010);
 }
 
@@ -492,6 +496,9 @@ TEST(TrackStageTest, BadOptionsAndPosesAreClearErrors) {
   o = TrackStageOptions();
   o.rekey_wait = 0;
   EXPECT_NE(o.Validate().message().find("rekey_wait"), std::string::npos);
+  o = TrackStageOptions();
+  o.contact_lift = 0;
+  EXPECT_NE(o.Validate().message().find("contact_lift"), std::string::npos);
   o = TrackStageOptions();
   o.boundary_stride = 0;
   EXPECT_NE(o.Validate().message().find("boundary_stride"), std::string::npos);
