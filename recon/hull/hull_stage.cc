@@ -75,7 +75,8 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
     HullFrameReport fr;
     fr.frame = capture.frame_index(k);
     const auto m0 = Clock::now();
-    MOCAP_ASSIGN_OR_RETURN(const std::vector<cv::Mat> masks, frame_masks->Masks(k, false));
+    MOCAP_ASSIGN_OR_RETURN(const std::vector<cv::Mat> masks,
+                           frame_masks->Masks(k, false, &fr.pixels_restored));
     fr.seconds_masks = std::chrono::duration<double>(Clock::now() - m0).count();
     const auto h0 = Clock::now();
     auto result = ComputeVisualHull(capture.cameras(), masks, hull);
@@ -106,9 +107,10 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
             {{b.min().x(), b.min().y(), b.min().z()}, {b.max().x(), b.max().y(), b.max().z()}}}});
     }
     for (int c = 0; c < nc; ++c) {
-      fr.view_iou.push_back(mesh.num_faces() > 0
-                                ? MaskIoU(RasteriseSilhouette(capture.cameras()[c], mesh), masks[c])
-                                : 0.0);
+      fr.view_iou.push_back(
+          mesh.num_faces() > 0
+              ? MaskIoU(RasteriseClosedSilhouette(capture.cameras()[c], mesh), masks[c])
+              : 0.0);
     }
     if (options.write_meshes && mesh.num_faces() > 0) {
       char name[32];
@@ -137,7 +139,8 @@ Result<HullStageReport> WriteHulls(const Capture& capture, const HullStageOption
                       {"components_dropped", result->components.size() - fr.components},
                       {"component_list", components},
                       {"vertices", mesh.num_vertices()},
-                      {"silhouette_iou", fr.view_iou}});
+                      {"silhouette_iou", fr.view_iou},
+                      {"pixels_restored", fr.pixels_restored}});
     report.frames.push_back(fr);
     progress.Report("hull", (k + 1.0) / nf, "frame " + std::to_string(fr.frame));
   }

@@ -36,6 +36,7 @@ struct HullFrameReport {
   double area = 0;                              // m^2
   double height = 0;                            // top of the hull above the floor z = 0 (m)
   std::vector<double> view_iou;                 // per camera: the hull's reprojection vs the mask
+  std::vector<int> pixels_restored;             // per camera: given back by the mask repair
   int components = 0;                           // components kept: the surface's parts
   std::vector<HullComponent> components_found;  // of the carving, kept or dropped, largest first
 };

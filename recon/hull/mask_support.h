@@ -11,6 +11,8 @@
 #include "model/geometry.h"
 #include "model/status.h"
 #include "recon/camera/camera.h"
+#include "recon/hull/visual_hull.h"
+#include "recon/silhouette/silhouette_stage.h"
 
 namespace mocap {
 
@@ -34,5 +36,30 @@ Result<MaskSupportResult> KeepHullSupportedParts(const std::vector<Camera>& came
                                                  const std::vector<cv::Mat>& masks,
                                                  const TriMesh& hull,
                                                  const MaskSupportOptions& options = {});
+
+struct MaskRepairResult {
+  std::vector<cv::Mat> masks;        // the repaired masks (CV_8UC1, 0 / 255)
+  std::vector<int> pixels_restored;  // per view: pixels given back to the person
+  std::vector<int> pixels_disputed;  // per view: pixels the tolerant hull covers and the mask
+                                     // left out, after the opening (see MaskRepairOptions)
+  TriMesh hull;                      // the tolerant hull that was projected
+};
+
+// The repair of learned masks by the other views (see MaskRepairOptions, recon/silhouette/
+// silhouette_stage.h): the tolerant hull of all the masks (`hull_base` gives the working volume
+// and min_views; the voxel size and tolerance are the repair's) is projected into every view with
+// repairable[v]; of the pixels it covers and masks[v] does not, opened by open_radius, those
+// whose colour in images[v] (CV_8UC3) is at least min_likelihood_ratio times likelier under the
+// histogram of the view's agreed person pixels (in the mask and the projection) than under that
+// of its agreed background pixels (around the person, in neither) are restored, in parts that
+// touch the mask and hold at least min_part_fraction of its area. Other views, and every view
+// when fewer than 3 cameras or no hull, are returned as they are. Errors name the camera and
+// field: counts, sizes and types that do not match, bad options.
+Result<MaskRepairResult> RestoreAgreedPixels(const std::vector<Camera>& cameras,
+                                             const std::vector<cv::Mat>& images,
+                                             const std::vector<cv::Mat>& masks,
+                                             const std::vector<bool>& repairable,
+                                             const VisualHullOptions& hull_base,
+                                             const MaskRepairOptions& options);
 
 }  // namespace mocap

@@ -30,19 +30,37 @@ void RasteriseTriangle(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const
   }
 }
 
-cv::Mat RasteriseSilhouette(const Camera& camera, const TriMesh& mesh) {
+namespace {
+
+cv::Mat Rasterise(const Camera& camera, const TriMesh& mesh, bool front_only) {
   cv::Mat raster = cv::Mat::zeros(camera.height, camera.width, CV_8UC1);
   std::vector<Eigen::Vector2d> px(mesh.num_vertices());
   std::vector<char> ok(mesh.num_vertices());
   for (int v = 0; v < mesh.num_vertices(); ++v) {
     ok[v] = camera.Project(mesh.V.row(v).transpose(), &px[v]) ? 1 : 0;
   }
+  const Vec3 centre = camera.Centre();
   for (int t = 0; t < mesh.num_faces(); ++t) {
     const int a = mesh.F(t, 0), b = mesh.F(t, 1), c = mesh.F(t, 2);
     if (!ok[a] || !ok[b] || !ok[c]) continue;
+    if (front_only) {
+      const Vec3 pa = mesh.V.row(a).transpose();
+      const Vec3 n = (mesh.V.row(b).transpose() - pa).cross(mesh.V.row(c).transpose() - pa);
+      if (n.dot(centre - pa) <= 0) continue;  // faces away from the camera, or edge on
+    }
     RasteriseTriangle(px[a], px[b], px[c], &raster);
   }
   return raster;
+}
+
+}  // namespace
+
+cv::Mat RasteriseSilhouette(const Camera& camera, const TriMesh& mesh) {
+  return Rasterise(camera, mesh, false);
+}
+
+cv::Mat RasteriseClosedSilhouette(const Camera& camera, const TriMesh& mesh) {
+  return Rasterise(camera, mesh, true);
 }
 
 }  // namespace mocap

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <memory>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -31,12 +32,16 @@ class FrameMasks {
 
   // True when the masks are the capture's own masks/.
   bool from_capture() const;
+  // "masks" (the capture's own), "plate" or "learned" for each camera.
+  const std::string& method(int cam) const;
 
   // The masks (CV_8UC1, 0 / 255) of every camera at capture position k, read or computed over
   // the views in parallel. With `clean`, the capture's own masks get the clean-up computed
   // silhouettes get (CleanMask with the plate options: speckle and pinholes removed), which the
   // hull does not need but silhouette agreement does; computed silhouettes are clean already.
-  Result<std::vector<cv::Mat>> Masks(int k, bool clean) const;
+  // Learned masks are repaired by the other views (SilhouetteStageOptions::repair), with the
+  // pixels given back per camera in `restored` when not null (zeros where nothing is repaired).
+  Result<std::vector<cv::Mat>> Masks(int k, bool clean, std::vector<int>* restored = nullptr) const;
 
  private:
   struct Impl;

@@ -3,9 +3,12 @@
 #include <algorithm>
 #include <cctype>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 
 #include <opencv2/imgcodecs.hpp>
+
+#include "recon/silhouette/frame_masks.h"
 
 namespace mocap {
 
@@ -17,6 +20,36 @@ Status SilhouetteStageOptions::Validate() const {
   if (learn_frames < 1) return InvalidArgument("silhouettes: learn_frames must be >= 1");
   if (lossy_refine_band < 0 || lossy_refine_band > 10) {
     return InvalidArgument("silhouettes: lossy_refine_band must be in [0, 10] px");
+  }
+  return repair.Validate().WithContext("silhouettes: repair");
+}
+
+Status MaskRepairOptions::Validate() const {
+  if (!(voxel_size >= 0.002 && voxel_size <= 0.1)) {
+    return InvalidArgument("voxel_size = " + std::to_string(voxel_size) +
+                           " m must be in [0.002, 0.1]");
+  }
+  if (tolerance < 1) {
+    return InvalidArgument("tolerance = " + std::to_string(tolerance) + " must be >= 1");
+  }
+  if (bins < 4 || bins > 64) {
+    return InvalidArgument("bins = " + std::to_string(bins) + " must be in [4, 64]");
+  }
+  if (!(min_likelihood_ratio > 1) || !std::isfinite(min_likelihood_ratio)) {
+    return InvalidArgument("min_likelihood_ratio = " + std::to_string(min_likelihood_ratio) +
+                           " must be > 1");
+  }
+  if (!(outline_close >= 0 && outline_close <= 0.5)) {
+    return InvalidArgument("outline_close = " + std::to_string(outline_close) +
+                           " must be in [0, 0.5]");
+  }
+  if (open_radius < 0 || open_radius > 50) {
+    return InvalidArgument("open_radius = " + std::to_string(open_radius) +
+                           " px must be in [0, 50]");
+  }
+  if (!(min_part_fraction >= 0 && min_part_fraction <= 1)) {
+    return InvalidArgument("min_part_fraction = " + std::to_string(min_part_fraction) +
+                           " must be in [0, 1]");
   }
   return Status::Ok();
 }
@@ -96,8 +129,9 @@ Result<std::unique_ptr<SilhouetteSource>> SilhouetteSource::Create(
 
 const std::string& SilhouetteSource::method(int cam) const { return impl_->methods[cam]; }
 
-Result<cv::Mat> SilhouetteSource::Mask(int cam, int k) {
+Result<cv::Mat> SilhouetteSource::Mask(int cam, int k, cv::Mat* image_out) {
   MOCAP_ASSIGN_OR_RETURN(const cv::Mat image, impl_->capture->Image(cam, k));
+  if (image_out != nullptr) *image_out = image;
   const std::string where = "camera " + impl_->capture->cameras()[cam].name + ", frame " +
                             std::to_string(impl_->capture->frame_index(k));
   if (!impl_->plates[cam].empty()) {
@@ -114,44 +148,53 @@ Result<SilhouetteStageReport> WriteSilhouettes(const Capture& capture,
                                                const SilhouetteStageOptions& options,
                                                const fs::path& out_dir, const Progress& progress) {
   const auto t0 = std::chrono::steady_clock::now();
-  MOCAP_ASSIGN_OR_RETURN(std::unique_ptr<SilhouetteSource> source,
-                         SilhouetteSource::Create(capture, options, progress));
+  // Frame by frame, all views at once: the masks the other stages use, repaired by the views.
+  MOCAP_ASSIGN_OR_RETURN(const std::unique_ptr<FrameMasks> masks,
+                         FrameMasks::Create(capture, MaskSource::kImages, options, progress));
   SilhouetteStageReport report;
   const int nc = capture.num_cameras(), nf = capture.num_frames();
+  std::vector<fs::path> dirs(nc);
+  std::vector<double> iou_sum(nc, 0.0);
+  std::vector<int> iou_count(nc, 0);
   for (int c = 0; c < nc; ++c) {
     const std::string& name = capture.cameras()[c].name;
-    const fs::path dir = out_dir / "masks" / name;
+    dirs[c] = out_dir / "masks" / name;
     std::error_code ec;
-    fs::create_directories(dir, ec);
-    if (ec) return Internal(dir.string() + ": cannot create folder: " + ec.message());
+    fs::create_directories(dirs[c], ec);
+    if (ec) return Internal(dirs[c].string() + ": cannot create folder: " + ec.message());
     SilhouetteCameraReport cr;
     cr.camera = name;
-    cr.method = source->method(c);
-    double iou_sum = 0;
-    int iou_count = 0;
-    for (int k = 0; k < nf; ++k) {
-      if (progress.Cancelled()) return Cancelled("silhouettes: cancelled");
-      MOCAP_ASSIGN_OR_RETURN(const cv::Mat mask, source->Mask(c, k));
-      char file[32];
-      std::snprintf(file, sizeof(file), "%06d.png", capture.frame_index(k));
-      if (!cv::imwrite((dir / file).string(), mask)) {
-        return Internal((dir / file).string() + ": cannot write");
+    cr.method = masks->method(c);
+    report.cameras.push_back(cr);
+  }
+  for (int k = 0; k < nf; ++k) {
+    if (progress.Cancelled()) return Cancelled("silhouettes: cancelled");
+    std::vector<int> restored;
+    MOCAP_ASSIGN_OR_RETURN(const std::vector<cv::Mat> frame, masks->Masks(k, false, &restored));
+    char file[32];
+    std::snprintf(file, sizeof(file), "%06d.png", capture.frame_index(k));
+    for (int c = 0; c < nc; ++c) {
+      SilhouetteCameraReport& cr = report.cameras[c];
+      if (!cv::imwrite((dirs[c] / file).string(), frame[c])) {
+        return Internal((dirs[c] / file).string() + ": cannot write");
       }
-      cr.mean_area += cv::countNonZero(mask) / static_cast<double>(nf);
-      const fs::path truth = capture.dir() / "truth" / "masks" / name / file;
+      cr.mean_area += cv::countNonZero(frame[c]) / static_cast<double>(nf);
+      cr.pixels_restored += restored[c];
+      const fs::path truth = capture.dir() / "truth" / "masks" / cr.camera / file;
       if (fs::exists(truth)) {
         const cv::Mat t = cv::imread(truth.string(), cv::IMREAD_GRAYSCALE);
         if (!t.empty()) {
-          iou_sum += MaskIoU(mask, t);
-          ++iou_count;
+          iou_sum[c] += MaskIoU(frame[c], t);
+          ++iou_count[c];
         }
       }
       ++cr.frames;
-      progress.Report("silhouettes", (c * nf + k + 1.0) / (static_cast<double>(nc) * nf),
-                      "camera " + name + ", frame " + std::to_string(capture.frame_index(k)));
     }
-    if (iou_count > 0) cr.mean_truth_iou = iou_sum / iou_count;
-    report.cameras.push_back(cr);
+    progress.Report("silhouettes", (k + 1.0) / nf,
+                    "frame " + std::to_string(capture.frame_index(k)));
+  }
+  for (int c = 0; c < nc; ++c) {
+    if (iou_count[c] > 0) report.cameras[c].mean_truth_iou = iou_sum[c] / iou_count[c];
   }
   report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return report;

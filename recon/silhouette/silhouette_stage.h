@@ -16,6 +16,39 @@
 
 namespace mocap {
 
+// Repair of learned masks by the other views (RestoreAgreedPixels, recon/hull/mask_support.h).
+// A learned background takes in the parts of a person who stands still at the same pixels for
+// much of the capture: the torso of someone who moves on the spot vanishes from that view's
+// masks, and no choice of frames recovers the background behind it. The other views still see
+// it. A tolerant visual hull of all the views (each point carved by at most `tolerance` of them)
+// is projected into each learned view; where it covers pixels the mask left out, the pixels whose
+// colour the person's own pixels in that view explain far better than the background around
+// them are given back to the person.
+struct MaskRepairOptions {
+  bool enabled = true;       // repair learned masks with 3 or more cameras, default on
+  double voxel_size = 0.01;  // cells of the tolerant hull (m), in [0.002, 0.1]; default 0.01
+  int tolerance = 1;         // views that may carve a point of it, >= 1; default 1
+  int bins = 16;             // colour histogram bins per channel, in [4, 64]; default 16
+  // A disputed pixel is the person's when its colour is this many times likelier among the
+  // person's pixels than among the background's (both histograms normalised), > 1; default 1.5.
+  // On the Pose2Sim demo 4 gave back a few specks of the torso its skin shares with the walls.
+  double min_likelihood_ratio = 1.5;
+  // Only pixels inside the mask's outline may be restored: the mask closed by this fraction of
+  // its larger side and its holes filled (dimensionless, in [0, 0.5]); default 0.08 (72 px of a
+  // person 900 px tall). The person's parts that a learned background takes in lie inside the
+  // outline of the rest; the tolerant hull's ghosts beside the body do not.
+  double outline_close = 0.08;
+  // Disputed regions are opened by this radius (px) first, so that the ring that the hull's
+  // cells leave around the mask is never restored; >= 0; default 4 (at 1 cm cells, about 4 px
+  // of a person 900 px tall).
+  int open_radius = 4;
+  // Restored parts smaller than this fraction of the mask's area are dropped, in [0, 1];
+  // default 0.002.
+  double min_part_fraction = 0.002;
+
+  Status Validate() const;
+};
+
 struct SilhouetteStageOptions {
   SilhouetteOptions plate;         // differencing against clean plates
   BackgroundModelOptions learned;  // the learned model, for cameras without a plate
@@ -27,6 +60,7 @@ struct SilhouetteStageOptions {
   // these cameras use this band (px), 0 = never; default 2. Lossless frames (PNG) keep theirs:
   // on them the raw boundary is already exact and the refinement measured slightly worse.
   int lossy_refine_band = 2;
+  MaskRepairOptions repair;  // learned masks repaired by the other views (FrameMasks)
 
   Status Validate() const;
 };
@@ -41,8 +75,9 @@ class SilhouetteSource {
                                                           const Progress& progress = {});
   ~SilhouetteSource();
 
-  // The silhouette (CV_8UC1, 0/255) of camera `cam` at capture position `k`.
-  Result<cv::Mat> Mask(int cam, int k);
+  // The silhouette (CV_8UC1, 0/255) of camera `cam` at capture position `k`; the image it was
+  // computed from in `image` when not null.
+  Result<cv::Mat> Mask(int cam, int k, cv::Mat* image = nullptr);
   // "plate" or "learned" for each camera.
   const std::string& method(int cam) const;
 
@@ -56,8 +91,9 @@ struct SilhouetteCameraReport {
   std::string camera;
   std::string method;  // "plate" or "learned"
   int frames = 0;
-  double mean_area = 0;        // mean silhouette area (pixels)
-  double mean_truth_iou = -1;  // mean IoU against truth/masks/ when the capture has them, else -1
+  double mean_area = 0;         // mean silhouette area (pixels)
+  int64_t pixels_restored = 0;  // given back by the mask repair, over all frames
+  double mean_truth_iou = -1;   // mean IoU against truth/masks/ when the capture has them, else -1
 };
 
 struct SilhouetteStageReport {
@@ -66,7 +102,8 @@ struct SilhouetteStageReport {
 };
 
 // Writes OUT/masks/<cam>/NNNNNN.png (capture frame numbers) for every frame and camera of the
-// capture, so that a user can inspect and correct them and feed them back as masks/.
+// capture, so that a user can inspect and correct them and feed them back as masks/: the masks
+// the hull, fit and track stages compute (FrameMasks), learned ones repaired by the views.
 Result<SilhouetteStageReport> WriteSilhouettes(const Capture& capture,
                                                const SilhouetteStageOptions& options,
                                                const std::filesystem::path& out_dir,

@@ -1,8 +1,9 @@
 // The fit on real video: the Pose2Sim four-camera demo (one person, a bystander at the edge of
 // the room, no background plates), silhouettes from the learned background model. Where the
 // person stands still the learned background takes in part of them and those frames' masks lose
-// the chest or a leg; the pose from nothing cannot agree with them, and the fit must set them
-// aside rather than bend the body to them. Skipped when the third-party data is absent.
+// the chest or a leg. The masks are repaired by the other views (MaskRepairOptions), and what
+// the repair leaves wrong the fit must set aside rather than bend the body to it. Skipped when
+// the third-party data is absent.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -54,16 +55,18 @@ TEST(RealFit, TheDemoSubjectIsFittedInTheFramesItsMasksShow) {
   }
   ASSERT_FALSE(report->frames.empty());
   const double mean = sum / report->frames.size();
-  // At least 4 of the 6 frames fitted (spares take the place of frames set aside, up to 5).
-  EXPECT_GE(report->frames.size(), 4u);
+  // All 6 frames fitted, at most one of the candidates set aside. Measured: none set aside. With
+  // the learned masks as they are (no repair), 6 frames were set aside and only 5 fitted.
+  EXPECT_EQ(report->frames.size(), 6u);
+  EXPECT_LE(report->rejected.size(), 1u);
   // An adult (the hull's top is the top of the head).
   EXPECT_GE(report->stature, 1.55);
   EXPECT_LE(report->stature, 1.95);
   // The personalised body agrees with the masks of the frames it was fitted in. Without the
-  // frames set aside, the shape bent to the frames the learned background spoils: the run's mean
-  // IoU was 0.49 and no frame was valid (IoU >= 0.7); with them, the fitted frames reach
-  // 0.69-0.79 (the masks themselves miss parts of the body).
-  EXPECT_GE(mean, 0.68);
+  // frames set aside and the repair, the shape bent to the frames the learned background spoils:
+  // the run's mean IoU was 0.49 and no frame was valid (IoU >= 0.7). Measured now: 0.71-0.79,
+  // mean 0.734 (0.719 over the 5 frames fitted without the repair).
+  EXPECT_GE(mean, 0.70);
   for (const FitFrameReport& f : report->frames) {
     EXPECT_GE(f.score.mean_iou, 0.6) << "frame " << f.frame;
   }

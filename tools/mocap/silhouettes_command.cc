@@ -27,6 +27,10 @@ void AddSilhouettesCommand(CLI::App& app, Context& context) {
   AddCaptureFlags(cmd, flags.get());
   cmd->add_option("--out", *out, "folder to write masks/<cam>/NNNNNN.png into")->required();
   cmd->add_flag("--no-plates", *no_plates, "ignore background/ plates and learn a model");
+  auto no_repair = std::make_shared<bool>(false);
+  cmd->add_flag("--no-repair", *no_repair,
+                "leave learned masks as they are (default: pixels the other views agree on and "
+                "the person's colours explain are given back)");
   cmd->add_option("--learn-frames", opts->learn_frames, "frames to learn a background from")
       ->capture_default_str();
   // The cleaning flags apply to both paths; each shows the learned model's default. Sizes of the
@@ -70,7 +74,7 @@ void AddSilhouettesCommand(CLI::App& app, Context& context) {
                   "with least local motion), mog2 or knn")
       ->check(CLI::IsMember({"quiet", "mog2", "knn"}))
       ->capture_default_str();
-  cmd->callback([flags, opts, out, no_plates, method, given, &context] {
+  cmd->callback([flags, opts, out, no_plates, no_repair, method, given, &context] {
     auto co = ToCaptureOptions(*flags);
     if (!co.ok()) {
       std::cerr << "mocap silhouettes: " << co.status().message() << "\n";
@@ -85,6 +89,7 @@ void AddSilhouettesCommand(CLI::App& app, Context& context) {
     }
     SilhouetteStageOptions o = *opts;
     o.use_plates = !*no_plates;
+    if (*no_repair) o.repair.enabled = false;
     for (const auto& apply : *given) apply(&o.plate);
     o.learned.method = *method == "mog2"  ? BackgroundModelOptions::Method::kMog2
                        : *method == "knn" ? BackgroundModelOptions::Method::kKnn
@@ -97,11 +102,11 @@ void AddSilhouettesCommand(CLI::App& app, Context& context) {
       context.exit_code = report.status().code() == StatusCode::kCancelled ? 130 : 1;
       return;
     }
-    std::printf("%-8s %-8s %7s %12s %10s\n", "camera", "method", "frames", "mean area",
-                "truth IoU");
+    std::printf("%-8s %-8s %7s %12s %12s %10s\n", "camera", "method", "frames", "mean area",
+                "restored px", "truth IoU");
     for (const auto& c : report->cameras) {
-      std::printf("%-8s %-8s %7d %12.0f ", c.camera.c_str(), c.method.c_str(), c.frames,
-                  c.mean_area);
+      std::printf("%-8s %-8s %7d %12.0f %12lld ", c.camera.c_str(), c.method.c_str(), c.frames,
+                  c.mean_area, static_cast<long long>(c.pixels_restored));
       if (c.mean_truth_iou >= 0) {
         std::printf("%10.4f\n", c.mean_truth_iou);
       } else {
