@@ -252,17 +252,49 @@ cv::Mat RepairView(const cv::Mat& image, const cv::Mat& mask, const cv::Mat& pro
   // unlikely.
   const double pf = 27 * nf + 0.5 * nb, pb = 27 * nbg + 0.5 * nb;
   cv::Mat candidate = cv::Mat::zeros(m.size(), CV_8UC1);
+  // Each disputed region against the background near it too: a ghost between an arm and the
+  // body shows the background just beyond the arm, which the whole box's histogram may hold too
+  // rarely to reject it. A pixel must be likelier the person's than both backgrounds'.
+  cv::Mat regions, region_stats, region_centroids;
   const cv::Mat dbox = d(box);
-  cv::Mat cbox = candidate(box);
-  for (int y = 0; y < box.height; ++y) {
-    const uint8_t* c = colour.ptr<uint8_t>(y);
-    const uint8_t* dd = dbox.ptr<uint8_t>(y);
-    uint8_t* out = cbox.ptr<uint8_t>(y);
-    for (int x = 0; x < box.width; ++x) {
-      if (!dd[x]) continue;
-      const int bin = ColourBin(c + 3 * x, bins);
-      const double lf = (hf[bin] + 0.5) / pf, lb = (hb[bin] + 0.5) / pb;
-      if (lf >= o.min_likelihood_ratio * lb) out[x] = 255;
+  const int nr =
+      cv::connectedComponentsWithStats(dbox, regions, region_stats, region_centroids, 8, CV_32S);
+  const double min_area = o.min_part_fraction * area;
+  std::vector<double> hl(nb);
+  for (int q = 1; q < nr; ++q) {
+    if (region_stats.at<int>(q, cv::CC_STAT_AREA) < min_area) continue;  // never kept
+    const cv::Rect rb(
+        region_stats.at<int>(q, cv::CC_STAT_LEFT), region_stats.at<int>(q, cv::CC_STAT_TOP),
+        region_stats.at<int>(q, cv::CC_STAT_WIDTH), region_stats.at<int>(q, cv::CC_STAT_HEIGHT));
+    const int g = std::max(rb.width, rb.height) / 2 + 4 * r;
+    const cv::Rect win = cv::Rect(rb.x - g, rb.y - g, rb.width + 2 * g, rb.height + 2 * g) &
+                         cv::Rect(0, 0, box.width, box.height);
+    std::fill(hl.begin(), hl.end(), 0.0);
+    double nl = 0;
+    for (int y = win.y; y < win.y + win.height; ++y) {
+      const uint8_t* c = colour.ptr<uint8_t>(y);
+      const uint8_t* n = near.ptr<uint8_t>(y);
+      for (int x = win.x; x < win.x + win.width; ++x) {
+        if (n[x]) continue;
+        hl[ColourBin(c + 3 * x, bins)] += 1;
+        nl += 1;
+      }
+    }
+    const bool local = nl >= kMinSamples;
+    if (local) hl = SpreadHistogram(hl, bins);
+    const double pl = 27 * nl + 0.5 * nb;
+    for (int y = rb.y; y < rb.y + rb.height; ++y) {
+      const uint8_t* c = colour.ptr<uint8_t>(y);
+      const int* l = regions.ptr<int>(y);
+      uint8_t* out = candidate.ptr<uint8_t>(box.y + y) + box.x;
+      for (int x = rb.x; x < rb.x + rb.width; ++x) {
+        if (l[x] != q) continue;
+        const int bin = ColourBin(c + 3 * x, bins);
+        double lb = (hb[bin] + 0.5) / pb;
+        if (local) lb = std::max(lb, (hl[bin] + 0.5) / pl);
+        const double lf = (hf[bin] + 0.5) / pf;
+        if (lf >= o.min_likelihood_ratio * lb) out[x] = 255;
+      }
     }
   }
   // Parts that touch the mask and are large enough.
@@ -280,7 +312,6 @@ cv::Mat RepairView(const cv::Mat& image, const cv::Mat& mask, const cv::Mat& pro
       if (l[x] > 0 && g[x]) touches[l[x]] = 1;
     }
   }
-  const double min_area = o.min_part_fraction * area;
   std::vector<uint8_t> keep(parts, 0);
   bool any = false;
   for (int p = 1; p < parts; ++p) {

@@ -48,13 +48,15 @@ struct MaskRepairResult {
 // The repair of learned masks by the other views (see MaskRepairOptions, recon/silhouette/
 // silhouette_stage.h): the tolerant hull of all the masks (`hull_base` gives the working volume
 // and min_views; the voxel size and tolerance are the repair's) is projected into every view with
-// repairable[v]; of the pixels it covers and masks[v] does not, opened by open_radius, those
-// whose colour in images[v] (CV_8UC3) is at least min_likelihood_ratio times likelier under the
-// histogram of the view's agreed person pixels (in the mask and the projection) than under that
-// of its agreed background pixels (around the person, in neither) are restored, in parts that
-// touch the mask and hold at least min_part_fraction of its area. Other views, and every view
-// when fewer than 3 cameras or no hull, are returned as they are. Errors name the camera and
-// field: counts, sizes and types that do not match, bad options.
+// repairable[v]. Of the pixels it covers and masks[v] does not, inside the mask's outline and
+// opened by open_radius, those whose colour in images[v] (CV_8UC3) is at least
+// min_likelihood_ratio times likelier under the histogram of the view's agreed person pixels (in
+// the mask and the projection) than under that of its agreed background pixels (in neither:
+// around the whole person, or near the pixel's disputed region, whichever is likelier) are
+// restored, in parts that touch the mask and hold at least min_part_fraction of its area; holes
+// left inside them are filled. Other views, and every view when fewer than 3 cameras or no hull,
+// are returned as they are. Errors name the camera and field: counts, sizes and types that do
+// not match, bad options.
 Result<MaskRepairResult> RestoreAgreedPixels(const std::vector<Camera>& cameras,
                                              const std::vector<cv::Mat>& images,
                                              const std::vector<cv::Mat>& masks,

@@ -30,8 +30,11 @@ struct MaskRepairOptions {
   int tolerance = 1;         // views that may carve a point of it, >= 1; default 1
   int bins = 16;             // colour histogram bins per channel, in [4, 64]; default 16
   // A disputed pixel is the person's when its colour is this many times likelier among the
-  // person's pixels than among the background's (both histograms normalised), > 1; default 1.5.
-  // On the Pose2Sim demo 4 gave back a few specks of the torso its skin shares with the walls.
+  // person's pixels than among the background's (histograms normalised), > 1; default 1.5. The
+  // background's likelihood is the larger of two: the agreed background around the whole person,
+  // and that near the pixel's disputed region (within half the region's size and 8 open radii),
+  // so that a ghost between an arm and the body is compared with what lies beyond the arm. On
+  // the Pose2Sim demo 4 gave back a few specks of the torso its skin shares with the walls.
   double min_likelihood_ratio = 1.5;
   // Only pixels inside the mask's outline may be restored: the mask closed by this fraction of
   // its larger side and its holes filled (dimensionless, in [0, 0.5]); default 0.08 (72 px of a

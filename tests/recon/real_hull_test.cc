@@ -65,12 +65,9 @@ TEST(RealHull, OnePersonOfHumanSizeInTheDemo) {
     // every frame (the head is seen well in all views; at 1 cm no further slack is needed).
     EXPECT_GE(f.height, 1.4) << "frame " << f.frame;
     EXPECT_LE(f.height, 2.0) << "frame " << f.frame;
-    // No frame far beyond a person's hull. Measured at most 236 L (frame 90, arms outstretched);
-    // MOG2's masks gave 260-320 L from frame 75 on. The bound was 220 L before the learned masks
-    // were repaired by the views: the repair gives back the person's parts in every frame, and in
-    // frame 90 also pixels between the arms and the body whose colour passes its test (187 L
-    // without it), so it is 240 L.
-    EXPECT_LE(f.volume, 0.240) << "frame " << f.frame;
+    // No frame far beyond a person's hull (measured at most 210 L, frame 90 with the arms
+    // outstretched; MOG2's masks gave 260-320 L from frame 75 on).
+    EXPECT_LE(f.volume, 0.220) << "frame " << f.frame;
     // One component of a person's size. The body itself is 60-80 L, but the hull of four views
     // is an outer bound of it, up to about twice its volume where the views are far apart (and
     // the learned masks lose parts where the clothes match the floor), so 40-200 L.
@@ -80,7 +77,7 @@ TEST(RealHull, OnePersonOfHumanSizeInTheDemo) {
     if (dropped_by_views > 0) ++bystander_dropped;
   }
   // Measured with the quiet-median silhouettes of this capture, repaired by the views: frames
-  // 0-80 give one person-sized component (111-197 L), frame 90 one of 236 L. Without the repair
+  // 0-80 give one person-sized component (104-182 L), frame 90 one of 210 L. Without the repair
   // only frames 60, 80 and 90 did (79-187 L): frames 0-50 split the person into 2-6 parts that
   // every view agrees on, where the learned model took the standing person's torso and shorts
   // in one view (MOG2 before the quiet median: 4 of 10 frames, 260-320 L from frame 75 on). The
