@@ -420,7 +420,13 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     Eigen::VectorXd q;
     SilhouetteScore s;
     bool tracked = false;
-    if (!need_init || k < next_init_attempt) {
+    // A re-initialisation after a lost frame: the global fit is searched, and the pose tracked on
+    // from the lost one is solved too; the better of the two is taken, as a global search can
+    // find a worse pose than the one tracking nearly kept.
+    const bool reinit = need_init && k >= next_init_attempt;
+    const bool track_from_prediction = !need_init || k < next_init_attempt ||
+                                       (reinit && k >= 1 && report.frames[k - 1].q.size() > 0);
+    if (track_from_prediction) {
       if (k == 0) return Internal("track: no pose to start from");
       PoseFitData data = MakePoseFitData(&f.hull.mesh, f.caster.get(), *f.target);
       data.temporal_reference = &predicted;
@@ -527,7 +533,8 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     }
 
     // Key frames: a fitted pose, the interval, lost agreement, or nothing to track from.
-    const bool want_key = !tracked || it != known.end() || interval_due || poor_agreement(k, s);
+    const bool want_key =
+        !tracked || reinit || it != known.end() || interval_due || poor_agreement(k, s);
     if (want_key) {
       if (tracked) s = score(f, q);  // with its contour distances, to compare with the key pose
       Eigen::VectorXd candidate;
@@ -559,19 +566,26 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       }
       ++report.key_frames;
       fr.key_frame = true;
+      fr.reinitialised = tracked && reinit;
+      fr.tracked_cost = tracked ? s.cost : 0.0;
+      fr.key_cost = cs.cost;
       // The key-frame pose replaces the tracked one where tracking has nothing, has lost
       // agreement, or is clearly worse: replacing it for a marginal gain would move frames that
       // were right (and feet held on the floor) for nothing.
-      const bool replace = !tracked || (s.mean_iou < options.rekey_iou && cs.cost < s.cost) ||
+      const bool replace = !tracked || (reinit && cs.cost < s.cost) ||
+                           (s.mean_iou < options.rekey_iou && cs.cost < s.cost) ||
                            cs.cost < s.cost - options.key_frame_margin;
       if (replace) {
         replaced[k] = true;
+        fr.key_replaced = true;
         // Drift: the difference between the key-frame pose and the tracked one, spread over the
         // valid frames since the last key frame by a windowed batch solve
         // (recon/track/drift_correction.h): smoothly, from nothing after the last key frame to
         // the whole difference here, with each frame's floor anchors held, so that no frame
         // jumps and planted feet stay where they were.
-        if (tracked && last_key >= 0 && k - last_key > 1) {
+        // Not at a re-initialisation: the frame before was lost, so the difference is the
+        // loss's, not drift.
+        if (tracked && !reinit && last_key >= 0 && k - last_key > 1) {
           std::vector<int> at;
           std::vector<DriftWindowFrame> window;
           for (int i = last_key + 1; i < k; ++i) {
@@ -608,7 +622,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
       // frame's re-initialisation already failed, so a run of bad frames does not cost a global
       // search each).
       held.clear();
-      if (!tracked) next_init_attempt = k + kRetryFrames;
+      if (!tracked || reinit) next_init_attempt = k + kRetryFrames;
       need_init = true;
     }
     {

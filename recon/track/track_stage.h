@@ -8,8 +8,9 @@
 // n^T p = d (§4.2), and at the place along the floor where the contact began (so it does not
 // slide) until the data pull it more than contact_release away or contact_lift off the floor. The
 // frame's agreement with the masks is measured by rendering the posed model; a frame below
-// `lost_iou` is marked invalid and the next one re-initialises from the global fit
-// (recon/fit/pose_init.h).
+// `lost_iou` is marked invalid and the next one re-initialises: the global fit
+// (recon/fit/pose_init.h) and the pose tracked on from the lost frame are both found, and the one
+// of lower silhouette cost is kept.
 //
 // Drift (§4.3): every key_frame_interval frames, and at a frame whose agreement fell below
 // `rekey_iou` (and by `rekey_drop` below that of the last key frame, or `rekey_wait` frames after
@@ -121,6 +122,15 @@ struct TrackFrameReport {
   // Its agreement was poor after the usual passes, and solving again with rescue_passes bettered
   // it (the pose kept is that solve's).
   bool rescued = false;
+  // The frame before was lost (or had no hull): the pose tracked on from it and the global fit
+  // were both found, and the better kept.
+  bool reinitialised = false;
+  // At a key frame: the silhouette cost (recon/fit/silhouette_score.h) of the pose tracked into
+  // this frame (0 when nothing was tracked) and of the key-frame pose, and whether the key-frame
+  // pose replaced the tracked one.
+  double tracked_cost = 0;
+  double key_cost = 0;
+  bool key_replaced = false;
   Eigen::VectorXd q;             // the pose (body skeleton layout)
   std::vector<double> view_iou;  // silhouette agreement per camera
   double mean_iou = 0;           // over the cameras

@@ -121,17 +121,23 @@ struct Tracked {
   TrackStageReport track;
 };
 
+// The fit the tracking tests start from: 4 frames, fewer than the default 10, to keep them short.
+Result<FitStageReport> FitFourFrames(const Capture& capture, const fs::path& dir,
+                                     int tolerance = 0) {
+  FitStageOptions fo;
+  fo.fit_frames = 4;
+  fo.write_overlays = false;
+  fo.hull.tolerance = tolerance;  // as mocap run's --tolerance sets both
+  return RunFit(capture, fo, dir / ("fit_" + std::to_string(capture.num_cameras())));
+}
+
 Tracked FitAndTrack(const fs::path& dir, const CaptureOptions& co = {},
                     const TrackStageOptions& to = {}) {
   Tracked t;
   auto capture = Capture::Open(dir, co);
   EXPECT_TRUE(capture.ok()) << capture.status().ToString();
   if (!capture.ok()) return t;
-  FitStageOptions fo;
-  fo.fit_frames = 4;  // fewer than the default 10, to keep the test short
-  fo.write_overlays = false;
-  fo.hull.tolerance = to.hull.tolerance;  // as mocap run's --tolerance sets both
-  auto fit = RunFit(*capture, fo, dir / ("fit_" + std::to_string(capture->num_cameras())));
+  auto fit = FitFourFrames(*capture, dir, to.hull.tolerance);
   EXPECT_TRUE(fit.ok()) << fit.status().ToString();
   if (!fit.ok()) return t;
   t.fit = std::move(fit).value();
@@ -453,6 +459,59 @@ TEST(TrackStageTest, ACutInTheMotionIsNotExtrapolated) {
               1000 * acc.mpjpe);
   EXPECT_TRUE(cut.rescued || cut.key_frame) << "the frame after the cut should re-find the pose";
   EXPECT_EQ(later, 0);
+  EXPECT_LE(acc.mpjpe, 0.030);
+  EXPECT_GE(acc.valid_share, 1.0);
+}
+
+// A frame with no hull (every mask blank) is lost; the frame after it re-initialises. Both the
+// global fit and the pose tracked on from the lost frame are found there, and the one of lower
+// silhouette cost is kept: a global search can land on a worse pose than the one tracking nearly
+// kept (on the Pose2Sim demo, 0.59 against 0.69 mean IoU).
+TEST(TrackStageTest, AReinitialisationKeepsTheBetterOfTrackedAndGlobalPose) {
+  std::vector<int> source;
+  for (int f = 0; f < 12; ++f) source.push_back(f);
+  const fs::path dir = SplicedCapture(SharedCapture(), "track_stage_test_blank", source);
+  // Frame 6's masks blanked in every view.
+  for (const auto& cam : fs::directory_iterator(dir / "masks")) {
+    const fs::path file = cam.path() / "000006.png";
+    const cv::Mat m = cv::imread(file.string(), cv::IMREAD_GRAYSCALE);
+    ASSERT_FALSE(m.empty()) << file;
+    ASSERT_TRUE(cv::imwrite(file.string(), cv::Mat::zeros(m.size(), CV_8UC1)));
+  }
+  // The body fitted on the unchanged frames.
+  CaptureOptions co;
+  co.end_frame = 12;
+  auto unchanged = Capture::Open(SharedCapture(), co);
+  ASSERT_TRUE(unchanged.ok()) << unchanged.status().ToString();
+  auto fit = FitFourFrames(*unchanged, ScratchDir("track_stage_test_blank_fit"));
+  ASSERT_TRUE(fit.ok()) << fit.status().ToString();
+  // Only the fitted poses before the blank frame, so that the frame after it has none known.
+  std::vector<std::pair<int, Eigen::VectorXd>> initial;
+  for (const FitFrameReport& f : fit->frames) {
+    if (f.frame < 6) initial.emplace_back(f.frame, f.q);
+  }
+  auto capture = Capture::Open(dir);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  auto track = RunTrack(*capture, fit->body, initial, {});
+  ASSERT_TRUE(track.ok()) << track.status().ToString();
+  ASSERT_EQ(track->frames.size(), source.size());
+  for (const TrackFrameReport& f : track->frames) {
+    std::printf("  frame %d: IoU %.3f%s%s%s tracked cost %.4f key cost %.4f%s\n", f.frame,
+                f.mean_iou, f.key_frame ? " key" : "", f.reinitialised ? " reinitialised" : "",
+                f.valid ? "" : " lost", f.tracked_cost, f.key_cost,
+                f.key_replaced ? " replaced" : "");
+  }
+  EXPECT_FALSE(track->frames[6].valid);
+  const TrackFrameReport& after = track->frames[7];
+  EXPECT_TRUE(after.key_frame);
+  EXPECT_TRUE(after.reinitialised);
+  EXPECT_TRUE(after.valid);
+  EXPECT_GT(after.tracked_cost, 0);
+  EXPECT_GT(after.key_cost, 0);
+  EXPECT_EQ(after.key_replaced, after.key_cost < after.tracked_cost);
+  TrackStageReport rest = *track;
+  rest.frames.erase(rest.frames.begin(), rest.frames.begin() + 7);
+  const MotionAccuracy acc = Measure(dir, fit->body, rest);
   EXPECT_LE(acc.mpjpe, 0.030);
   EXPECT_GE(acc.valid_share, 1.0);
 }
