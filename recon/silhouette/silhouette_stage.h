@@ -25,10 +25,12 @@ namespace mocap {
 // colour the person's own pixels in that view explain far better than the background around
 // them are given back to the person.
 struct MaskRepairOptions {
-  bool enabled = true;       // repair learned masks with 3 or more cameras, default on
-  double voxel_size = 0.01;  // cells of the tolerant hull (m), in [0.002, 0.1]; default 0.01
-  int tolerance = 1;         // views that may carve a point of it, >= 1; default 1
-  int bins = 16;             // colour histogram bins per channel, in [4, 64]; default 16
+  bool enabled = true;  // repair learned masks with 3 or more cameras, default on
+  // Cells of the tolerant hull (m), in [0.002, 0.1]; default 0.02. On the Pose2Sim demo 1 cm
+  // gave back 3-5% more pixels at 2.5 times the cost (0.29 s a frame of four 1920x1080 views).
+  double voxel_size = 0.02;
+  int tolerance = 1;  // views that may carve a point of it, >= 1; default 1
+  int bins = 16;      // colour histogram bins per channel, in [4, 64]; default 16
   // A disputed pixel is the person's when its colour is this many times likelier among the
   // person's pixels than among the background's (histograms normalised), > 1; default 1.5. The
   // background's likelihood is the larger of two: the agreed background around the whole person,
@@ -41,9 +43,9 @@ struct MaskRepairOptions {
   // person 900 px tall). The person's parts that a learned background takes in lie inside the
   // outline of the rest; the tolerant hull's ghosts beside the body do not.
   double outline_close = 0.08;
-  // Disputed regions are opened by this radius (px) first, so that the ring that the hull's
-  // cells leave around the mask is never restored; >= 0; default 4 (at 1 cm cells, about 4 px
-  // of a person 900 px tall).
+  // Disputed regions are opened by this radius (px) first, so that the thin ring the hull's
+  // surface leaves around the mask (its vertices lie where the masks' signed distances cross
+  // zero, a pixel or two off) is never restored; >= 0; default 4.
   int open_radius = 4;
   // Restored parts smaller than this fraction of the mask's area are dropped, in [0, 1];
   // default 0.002.

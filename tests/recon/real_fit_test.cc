@@ -64,8 +64,8 @@ TEST(RealFit, TheDemoSubjectIsFittedInTheFramesItsMasksShow) {
   EXPECT_LE(report->stature, 1.95);
   // The personalised body agrees with the masks of the frames it was fitted in. Without the
   // frames set aside and the repair, the shape bent to the frames the learned background spoils:
-  // the run's mean IoU was 0.49 and no frame was valid (IoU >= 0.7). Measured now: 0.68-0.78,
-  // mean 0.737 (0.719 over the 5 frames fitted without the repair).
+  // the run's mean IoU was 0.49 and no frame was valid (IoU >= 0.7). Measured now: 0.71-0.79,
+  // mean 0.744 (0.719 over the 5 frames fitted without the repair).
   EXPECT_GE(mean, 0.70);
   for (const FitFrameReport& f : report->frames) {
     EXPECT_GE(f.score.mean_iou, 0.6) << "frame " << f.frame;

@@ -65,7 +65,7 @@ TEST(RealHull, OnePersonOfHumanSizeInTheDemo) {
     // every frame (the head is seen well in all views; at 1 cm no further slack is needed).
     EXPECT_GE(f.height, 1.4) << "frame " << f.frame;
     EXPECT_LE(f.height, 2.0) << "frame " << f.frame;
-    // No frame far beyond a person's hull (measured at most 210 L, frame 90 with the arms
+    // No frame far beyond a person's hull (measured at most 211 L, frame 90 with the arms
     // outstretched; MOG2's masks gave 260-320 L from frame 75 on).
     EXPECT_LE(f.volume, 0.220) << "frame " << f.frame;
     // One component of a person's size. The body itself is 60-80 L, but the hull of four views
@@ -77,7 +77,7 @@ TEST(RealHull, OnePersonOfHumanSizeInTheDemo) {
     if (dropped_by_views > 0) ++bystander_dropped;
   }
   // Measured with the quiet-median silhouettes of this capture, repaired by the views: frames
-  // 0-80 give one person-sized component (104-182 L), frame 90 one of 210 L. Without the repair
+  // 0-80 give one person-sized component (102-181 L), frame 90 one of 211 L. Without the repair
   // only frames 60, 80 and 90 did (79-187 L): frames 0-50 split the person into 2-6 parts that
   // every view agrees on, where the learned model took the standing person's torso and shorts
   // in one view (MOG2 before the quiet median: 4 of 10 frames, 260-320 L from frame 75 on). The
