@@ -182,13 +182,13 @@ cv::Mat Outline(const cv::Mat& m, const cv::Rect& box, double close) {
         reduced, reduced, cv::MORPH_CLOSE,
         cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rs + 1, 2 * rs + 1)));
   }
-  cv::floodFill(reduced, cv::Point(0, 0), cv::Scalar(128));
+  const cv::Mat filled = FillHoles(reduced, cv::Rect(0, 0, reduced.cols, reduced.rows));
   cv::Mat out = cv::Mat::zeros(m.size(), CV_8UC1);
   for (int y = std::max(0, roi.y); y < std::min(m.rows, roi.y + roi.height); ++y) {
-    const uint8_t* in = reduced.ptr<uint8_t>((y - roi.y) / f);
+    const uint8_t* in = filled.ptr<uint8_t>((y - roi.y) / f);
     uint8_t* row = out.ptr<uint8_t>(y);
     for (int x = std::max(0, roi.x); x < std::min(m.cols, roi.x + roi.width); ++x) {
-      row[x] = in[(x - roi.x) / f] != 128 ? 255 : 0;
+      row[x] = in[(x - roi.x) / f];
     }
   }
   return out;
