@@ -210,6 +210,164 @@ Eigen::VectorXd SolveIk(const Skeleton& skeleton, const Eigen::VectorXd& q0,
   return q;
 }
 
+// One limb of the canonical skeleton for the limb search: the two swing dofs of its proximal
+// ball joint, that joint's twist and the distal hinge, with the values tried (radians).
+struct LimbDofs {
+  int swing_a = -1, swing_b = -1, twist = -1, bend = -1;
+  std::vector<double> a_values, b_values;  // swing grid
+  std::vector<double> bends;               // distal hinge, second stage
+  std::vector<double> twists;              // twist offsets from the current value, second stage
+};
+
+std::vector<double> Degrees(std::initializer_list<double> degrees) {
+  std::vector<double> r;
+  for (const double d : degrees) r.push_back(d * kPi / 180.0);
+  return r;
+}
+
+// The arms and legs whose dofs the skeleton has (a canonical skeleton has all four).
+std::vector<LimbDofs> Limbs(const std::unordered_map<std::string, int>& dof) {
+  std::vector<LimbDofs> limbs;
+  auto find = [&](const std::string& name) {
+    const auto it = dof.find(name);
+    return it == dof.end() ? -1 : it->second;
+  };
+  for (const char* side : {"left_", "right_"}) {
+    const std::string p = side;
+    LimbDofs arm;
+    arm.swing_a = find(p + "shoulder.abduction");
+    arm.swing_b = find(p + "shoulder.flexion");
+    arm.twist = find(p + "shoulder.twist");
+    arm.bend = find(p + "elbow.flexion");
+    arm.a_values = Degrees({-50, -30, -10, 10, 30, 50, 70, 90, 110, 130});
+    arm.b_values = Degrees({-60, -30, 0, 30, 60, 90, 120, 150});
+    arm.bends = Degrees({0, 30, 60, 90, 120});
+    arm.twists = Degrees({-60, -30, 0, 30, 60});
+    LimbDofs leg;
+    leg.swing_a = find(p + "hip.flexion");
+    leg.swing_b = find(p + "hip.abduction");
+    leg.twist = find(p + "hip.twist");
+    leg.bend = find(p + "knee.flexion");
+    leg.a_values = Degrees({-30, -15, 0, 15, 30, 45, 60, 75, 90, 105, 120});
+    leg.b_values = Degrees({-20, 0, 20, 40});
+    leg.bends = Degrees({0, 25, 50, 75, 100, 125});
+    leg.twists = Degrees({-30, 0, 30});
+    for (const LimbDofs& l : {arm, leg}) {
+      if (l.swing_a >= 0 && l.swing_b >= 0 && l.twist >= 0 && l.bend >= 0) limbs.push_back(l);
+    }
+  }
+  return limbs;
+}
+
+// The search's cost of a pose: its silhouette cost at the search resolution.
+class SearchCost {
+ public:
+  SearchCost(const BodyModel& model, const SilhouetteTarget& target)
+      : model_(model), target_(target) {}
+  double operator()(const Eigen::VectorXd& q) const {
+    return ScoreMesh(target_, model_.PosedMesh(q)).cost;
+  }
+
+ private:
+  const BodyModel& model_;
+  const SilhouetteTarget& target_;
+};
+
+// The costs of many poses, in parallel.
+std::vector<double> ScoreAll(const SearchCost& cost_of, const std::vector<Eigen::VectorXd>& poses,
+                             int threads) {
+  std::vector<double> cost(poses.size());
+#pragma omp parallel for num_threads(threads) schedule(dynamic)
+  for (int i = 0; i < static_cast<int>(poses.size()); ++i) cost[i] = cost_of(poses[i]);
+  return cost;
+}
+
+// The limb search (see pose_init.h): from q, of search-resolution cost *cost, the two sides'
+// legs and then arms swapped (taken from the mirror image), then each limb in turn over its
+// grid, holding the rest of the body. A change is kept when it lowers the cost by more than
+// `margin`; *cost is updated and *scored counts the poses scored.
+Eigen::VectorXd SearchLimbs(const BodyModel& model, const SearchCost& cost_of,
+                            const std::vector<LimbDofs>& limbs, Eigen::VectorXd q, double margin,
+                            int threads, double* cost, int* scored) {
+  const Skeleton& sk = model.skeleton;
+  auto take_best = [&](const std::vector<Eigen::VectorXd>& trials) {
+    if (trials.empty()) return -1;
+    const std::vector<double> c = ScoreAll(cost_of, trials, threads);
+    *scored += static_cast<int>(trials.size());
+    const int i = static_cast<int>(std::min_element(c.begin(), c.end()) - c.begin());
+    if (!(c[i] < *cost - margin)) return -1;
+    *cost = c[i];
+    return i;
+  };
+  // The sides swapped: a leg raised on the wrong side, say, which no one limb's move mends.
+  {
+    const std::vector<std::string> names = sk.DofNames();
+    const Eigen::VectorXd mirrored = MirrorPose(sk, q);
+    std::vector<Eigen::VectorXd> trials;
+    for (const auto& parts : {std::vector<std::string>{"hip.", "knee.", "ankle.", "toe."},
+                              std::vector<std::string>{"shoulder.", "elbow.", "wrist."}}) {
+      Eigen::VectorXd t = q;
+      bool any = false;
+      for (size_t d = 0; d < names.size(); ++d) {
+        for (const std::string& part : parts) {
+          for (const char* side : {"left_", "right_"}) {
+            if (names[d].rfind(side + part, 0) == 0) {
+              t[d] = mirrored[d];
+              any = true;
+            }
+          }
+        }
+      }
+      if (any) trials.push_back(ClampToLimits(sk, t));
+    }
+    const int i = take_best(trials);
+    if (i >= 0) q = trials[i];
+  }
+  for (const LimbDofs& limb : limbs) {
+    // Stage 1: the swing grid, with the distal joint as it is and straight.
+    std::vector<Eigen::VectorXd> trials;
+    std::vector<std::pair<double, double>> swings;
+    for (const double a : limb.a_values) {
+      for (const double b : limb.b_values) {
+        for (const double bend : {q[limb.bend], 0.0}) {
+          Eigen::VectorXd t = q;
+          t[limb.swing_a] = a;
+          t[limb.swing_b] = b;
+          t[limb.bend] = bend;
+          trials.push_back(ClampToLimits(sk, t));
+          swings.emplace_back(a, b);
+        }
+      }
+    }
+    const std::vector<double> c = ScoreAll(cost_of, trials, threads);
+    *scored += static_cast<int>(trials.size());
+    std::vector<int> order(trials.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::sort(order.begin(), order.end(), [&](int x, int y) { return c[x] < c[y]; });
+    // Stage 2: the best few swings, with the distal joint bent and the limb twisted.
+    constexpr int kSwings = 4;
+    std::vector<std::pair<double, double>> kept;
+    std::vector<Eigen::VectorXd> second;
+    for (const int i : order) {
+      if (static_cast<int>(kept.size()) == kSwings) break;
+      if (std::find(kept.begin(), kept.end(), swings[i]) != kept.end()) continue;
+      kept.push_back(swings[i]);
+      second.push_back(trials[i]);  // the stage-1 pose itself
+      for (const double bend : limb.bends) {
+        for (const double twist : limb.twists) {
+          Eigen::VectorXd t = trials[i];
+          t[limb.bend] = bend;
+          t[limb.twist] = q[limb.twist] + twist;
+          second.push_back(ClampToLimits(sk, t));
+        }
+      }
+    }
+    const int i = take_best(second);
+    if (i >= 0) q = second[i];
+  }
+  return q;
+}
+
 }  // namespace
 
 PoseInitOptions::PoseInitOptions() {
@@ -230,6 +388,9 @@ Status PoseInitOptions::Validate() const {
     return InvalidArgument("pose init: extremity_radius must be in (0, 10) m");
   }
   if (threads < 0) return InvalidArgument("pose init: threads must be >= 0");
+  if (!(limb_margin >= 0 && limb_margin < 1)) {
+    return InvalidArgument("pose init: limb_margin must be in [0, 1)");
+  }
   MOCAP_RETURN_IF_ERROR(brief.Validate().WithContext("pose init: brief refinement"));
   MOCAP_RETURN_IF_ERROR(full.Validate().WithContext("pose init: full refinement"));
   return Status::Ok();
@@ -537,12 +698,13 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
   }
 
   const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+  const SearchCost cost_of(model, *data.target);
   // Score every hypothesis.
 #pragma omp parallel for num_threads(threads) schedule(dynamic)
   for (int i = 0; i < static_cast<int>(candidates.size()); ++i) {
-    const SilhouetteScore s = ScoreMesh(*data.target, model.PosedMesh(candidates[i].h.q));
-    candidates[i].h.initial_cost = s.cost;
-    candidates[i].h.cost = s.cost;
+    const double c = cost_of(candidates[i].h.q);
+    candidates[i].h.initial_cost = c;
+    candidates[i].h.cost = c;
   }
   result.hypotheses_scored = static_cast<int>(candidates.size());
   auto by_cost = [](const Candidate& a, const Candidate& b) { return a.h.cost < b.h.cost; };
@@ -569,7 +731,7 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
       continue;
     }
     candidates[i].h.q = refined->q;
-    candidates[i].h.cost = ScoreMesh(*data.target, model.PosedMesh(refined->q)).cost;
+    candidates[i].h.cost = cost_of(refined->q);
     candidates[i].refined = true;
   }
   for (const Status& s : errors) MOCAP_RETURN_IF_ERROR(s.WithContext("pose init"));
@@ -585,7 +747,7 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
       Candidate m = candidates[i];
       m.h.source = "mirror of " + candidates[i].h.source;
       m.h.q = ClampToLimits(skeleton, MirrorPose(skeleton, candidates[i].h.q));
-      m.h.initial_cost = ScoreMesh(*data.target, model.PosedMesh(m.h.q)).cost;
+      m.h.initial_cost = cost_of(m.h.q);
       finalists.push_back(std::move(m));
     }
   }
@@ -602,7 +764,7 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
       continue;
     }
     finalists[i].h.q = refined->q;
-    finalists[i].h.cost = ScoreMesh(*data.target, model.PosedMesh(refined->q)).cost;
+    finalists[i].h.cost = cost_of(refined->q);
     refinements[i] = std::move(refined).value();
   }
   for (const Status& s : errors) MOCAP_RETURN_IF_ERROR(s.WithContext("pose init"));
@@ -616,6 +778,32 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
   result.q = finalists[best].h.q;
   result.source = finalists[best].h.source;
   result.refinement = refinements[best];
+
+  // Limbs the search left where the refinement cannot reach (further than its correspondence
+  // distance from where they are): each limb over a grid of its own, the rest held, and the
+  // pose refined again when a limb moved. Kept if it scores better.
+  if (options.search_limbs) {
+    const std::vector<LimbDofs> limbs = Limbs(dof);
+    double cost = finalists[best].h.cost;
+    int scored = 0;
+    const Eigen::VectorXd moved =
+        SearchLimbs(model, cost_of, limbs, result.q, options.limb_margin, threads, &cost, &scored);
+    result.hypotheses_scored += scored;
+    if (cost < finalists[best].h.cost) {
+      PoseRefineOptions again = options.full;
+      again.threads = threads;
+      auto refined = refiners[0]->Refine(moved, fit, again);
+      if (!refined.ok()) return refined.status().WithContext("pose init: limb search");
+      const double refined_cost = cost_of(refined->q);
+      ++result.hypotheses_refined;
+      if (refined_cost < finalists[best].h.cost) {
+        result.q = refined->q;
+        result.source = finalists[best].h.source + " + limbs";
+        result.refinement = std::move(refined).value();
+        result.limbs_moved = true;
+      }
+    }
+  }
   result.score = ScoreMesh(*data.target, model.PosedMesh(result.q), ScoreResolution::kFull);
   result.seconds = Seconds(t0);
   return result;

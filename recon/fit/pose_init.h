@@ -20,6 +20,13 @@
 //    checked against its mirror image (left and right swapped: a body seen from behind with its
 //    sides swapped casts nearly the same silhouettes), refined the same way; the pose with the
 //    lowest silhouette cost wins.
+// 5. Limbs: the winner can still be wrong in one limb further from its place than the
+//    refinement's correspondences reach (an arm raised where the hypothesis had it down, a
+//    leg raised on the wrong side). Both sides' legs, then both arms, are tried swapped; then
+//    each arm and leg in turn over a grid of its proximal joint's swing (the distal joint as it
+//    was and straight), and the best few swings again with the distal joint bent and the limb
+//    twisted, the rest of the body held. When a limb moved, the pose is refined fully again and
+//    kept if its silhouette cost is lower than the winner's.
 #pragma once
 
 #include <string>
@@ -42,6 +49,11 @@ struct PoseInitOptions {
   int final_candidates = 2;     // of those, refined fully and mirror-checked, >= 1; default 2
   bool use_extremities = true;  // add inverse-kinematics hypotheses from the hull's extremities
   bool check_mirror = true;     // compare each finalist with its mirror image, default true
+  // 5. Limbs: search each arm and leg of the winning pose over a grid of its own (and both
+  // sides' legs, then arms, swapped), default true; a change must lower the silhouette cost by
+  // more than limb_margin (>= 0, default 0.002).
+  bool search_limbs = true;
+  double limb_margin = 0.002;
   // Extremities: local maxima of geodesic distance from the hull's centre over this radius (m),
   // > 0; default 0.25.
   double extremity_radius = 0.25;
@@ -67,7 +79,8 @@ struct PoseInitResult {
   Eigen::VectorXd q;            // the chosen pose (skeleton layout)
   SilhouetteScore score;        // of the chosen pose, at full resolution
   PoseRefineResult refinement;  // its last (full) refinement
-  std::string source;           // the hypothesis it came from
+  std::string source;           // the hypothesis it came from ("... + limbs": moved by step 5)
+  bool limbs_moved = false;     // the limb search bettered it
   int hypotheses_scored = 0;
   int hypotheses_refined = 0;
   std::vector<Vec3> extremities;          // hull extremities found (world, metres)

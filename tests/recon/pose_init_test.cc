@@ -245,6 +245,70 @@ TEST_F(PoseInitTest, FindsAHandAboveTheHeadARaisedKneeAKickAndAKneel) {
   }
 }
 
+// An arm where no hypothesis of the search puts it, further from it than the refinement's
+// correspondences reach: across the chest (without the limb search, step 5, found 61 and 63 mm
+// off); and hands on the hips, which the other steps already find, where the limb search must
+// not make things worse. The search without step 5 is printed for comparison.
+TEST_F(PoseInitTest, TheLimbSearchFindsLimbsNoHypothesisReached) {
+  const Skeleton& sk = body_->skeleton;
+  const std::vector<std::string> names = sk.DofNames();
+  auto pose = [&](const std::vector<std::pair<std::string, double>>& values) {
+    Eigen::VectorXd q = body_->RestPose();
+    for (const auto& [name, value] : values) {
+      const auto it = std::find(names.begin(), names.end(), name);
+      EXPECT_NE(it, names.end()) << name;
+      if (it != names.end()) q[it - names.begin()] = value;
+    }
+    return q;
+  };
+  const std::vector<std::pair<const char*, Eigen::VectorXd>> poses = {
+      {"an arm across the chest", pose({{"right_shoulder.flexion", 1.3},
+                                        {"right_shoulder.abduction", -0.2},
+                                        {"right_shoulder.twist", 0.6},
+                                        {"right_elbow.flexion", 1.9},
+                                        {"left_shoulder.abduction", -0.6}})},
+      {"hands on the hips", pose({{"left_shoulder.abduction", -0.2},
+                                  {"left_shoulder.flexion", -0.3},
+                                  {"left_elbow.flexion", 1.6},
+                                  {"right_shoulder.abduction", -0.2},
+                                  {"right_shoulder.flexion", -0.3},
+                                  {"right_elbow.flexion", 1.6}})},
+  };
+  const double places[2][3] = {{0.2, -0.3, 0.9}, {-0.3, 0.2, -2.4}};
+  for (const auto& [label, rest_q] : poses) {
+    for (const auto& place : places) {
+      Eigen::VectorXd truth = rest_q;
+      truth[0] = place[0];
+      truth[1] = place[1];
+      truth[3] = place[2];
+      truth[2] = 0;
+      truth[2] = -body_->PosedVertices(truth).col(2).minCoeff();
+      const Frame frame = MakeFrame(truth, *cameras_);
+      ASSERT_NE(frame.caster, nullptr);
+      ASSERT_NE(frame.target, nullptr);
+      PoseInitData data;
+      data.hull = &frame.hull.mesh;
+      data.hull_caster = frame.caster.get();
+      data.target = frame.target.get();
+      PoseInitOptions without;
+      without.search_limbs = false;
+      auto plain = InitialisePose(*body_, data, without);
+      ASSERT_TRUE(plain.ok()) << plain.status().ToString();
+      auto found = InitialisePose(*body_, data);
+      ASSERT_TRUE(found.ok()) << found.status().ToString();
+      const double error = JointError(found->q, truth);
+      std::printf(
+          "%s at heading %.1f: joint error %.1f mm (without the limb search %.1f mm), IoU mean "
+          "%.3f, from %s\n",
+          label, place[2], 1000 * error, 1000 * JointError(plain->q, truth), found->score.mean_iou,
+          found->source.c_str());
+      EXPECT_LT(error, 0.025) << label << " at heading " << place[2];
+      // The search only ever keeps a better pose.
+      EXPECT_LE(found->score.cost, plain->score.cost + 1e-3) << label;
+    }
+  }
+}
+
 TEST_F(PoseInitTest, MissingInputsAreErrors) {
   PoseInitData data;
   auto r = InitialisePose(*body_, data);
