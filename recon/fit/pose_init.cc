@@ -286,9 +286,9 @@ std::vector<double> ScoreAll(const SearchCost& cost_of, const std::vector<Eigen:
 // legs and then arms swapped (taken from the mirror image), then each limb in turn over its
 // grid, holding the rest of the body. A change is kept when it lowers the cost by more than
 // `margin`; *cost is updated and *scored counts the poses scored.
-Eigen::VectorXd SearchLimbs(const BodyModel& model, const SearchCost& cost_of,
-                            const std::vector<LimbDofs>& limbs, Eigen::VectorXd q, double margin,
-                            int threads, double* cost, int* scored) {
+Eigen::VectorXd SearchLimbsFrom(const BodyModel& model, const SearchCost& cost_of,
+                                const std::vector<LimbDofs>& limbs, Eigen::VectorXd q,
+                                double margin, int threads, double* cost, int* scored) {
   const Skeleton& sk = model.skeleton;
   auto take_best = [&](const std::vector<Eigen::VectorXd>& trials) {
     if (trials.empty()) return -1;
@@ -780,33 +780,60 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
   result.refinement = refinements[best];
 
   // Limbs the search left where the refinement cannot reach (further than its correspondence
-  // distance from where they are): each limb over a grid of its own, the rest held, and the
-  // pose refined again when a limb moved. Kept if it scores better.
+  // distance from where they are).
   if (options.search_limbs) {
-    const std::vector<LimbDofs> limbs = Limbs(dof);
-    double cost = finalists[best].h.cost;
-    int scored = 0;
-    const Eigen::VectorXd moved =
-        SearchLimbs(model, cost_of, limbs, result.q, options.limb_margin, threads, &cost, &scored);
-    result.hypotheses_scored += scored;
-    if (cost < finalists[best].h.cost) {
-      PoseRefineOptions again = options.full;
-      again.threads = threads;
-      auto refined = refiners[0]->Refine(moved, fit, again);
-      if (!refined.ok()) return refined.status().WithContext("pose init: limb search");
-      const double refined_cost = cost_of(refined->q);
-      ++result.hypotheses_refined;
-      if (refined_cost < finalists[best].h.cost) {
-        result.q = refined->q;
-        result.source = finalists[best].h.source + " + limbs";
-        result.refinement = std::move(refined).value();
-        result.limbs_moved = true;
-      }
+    PoseRefineOptions again = options.full;
+    again.threads = threads;
+    MOCAP_ASSIGN_OR_RETURN(LimbSearchResult limbs,
+                           SearchLimbs(model, *data.target, fit, result.q, finalists[best].h.cost,
+                                       options.limb_margin, again, threads, refiners[0].get()));
+    result.hypotheses_scored += limbs.scored;
+    result.hypotheses_refined += limbs.refined ? 1 : 0;
+    if (limbs.moved) {
+      result.q = limbs.q;
+      result.source = finalists[best].h.source + " + limbs";
+      result.refinement = std::move(limbs.refinement);
+      result.limbs_moved = true;
     }
   }
   result.score = ScoreMesh(*data.target, model.PosedMesh(result.q), ScoreResolution::kFull);
   result.seconds = Seconds(t0);
   return result;
+}
+
+Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTarget& target,
+                                     const PoseFitData& fit, const Eigen::VectorXd& q, double cost,
+                                     double margin, const PoseRefineOptions& refine, int threads,
+                                     PoseRefiner* refiner) {
+  if (refiner == nullptr) return InvalidArgument("limb search: no refiner");
+  if (q.size() != model.skeleton.num_dofs()) {
+    return InvalidArgument("limb search: the pose has " + std::to_string(q.size()) +
+                           " entries, the skeleton " + std::to_string(model.skeleton.num_dofs()) +
+                           " dofs");
+  }
+  if (!(margin >= 0 && margin < 1)) return InvalidArgument("limb search: margin must be in [0, 1)");
+  if (threads <= 0) threads = omp_get_max_threads();
+  const SearchCost cost_of(model, target);
+  if (!(cost >= 0)) cost = cost_of(q);
+  LimbSearchResult r;
+  r.q = q;
+  r.cost_before = cost;
+  r.cost = cost;
+  double searched = cost;
+  const Eigen::VectorXd moved = SearchLimbsFrom(model, cost_of, Limbs(DofIndex(model.skeleton)), q,
+                                                margin, threads, &searched, &r.scored);
+  if (!(searched < cost)) return r;
+  auto refined = refiner->Refine(moved, fit, refine);
+  if (!refined.ok()) return refined.status().WithContext("limb search");
+  r.refined = true;
+  const double refined_cost = cost_of(refined->q);
+  if (refined_cost < cost) {
+    r.q = refined->q;
+    r.cost = refined_cost;
+    r.moved = true;
+    r.refinement = std::move(refined).value();
+  }
+  return r;
 }
 
 }  // namespace mocap

@@ -105,6 +105,26 @@ PoseFitData MakePoseFitData(const TriMesh* hull, const RayCaster* hull_caster,
 Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData& data,
                                       const PoseInitOptions& options = PoseInitOptions());
 
+// Step 5 alone, from pose q of a canonical-skeleton body in one frame (tracking calls it where
+// a limb may have been lost): the limb search scored on `target` at the search resolution, from
+// q's cost `cost` (negative: scored here), keeping a change that lowers it by more than
+// `margin` (in [0, 1)); when a limb moved, the pose is refined on `fit` with `refine` by
+// `refiner` (a refiner of `model`) and kept if its cost is still lower than q's. `threads` for
+// the scoring, 0 = all.
+struct LimbSearchResult {
+  Eigen::VectorXd q;            // the pose kept: q itself unless `moved`
+  bool moved = false;           // a limb moved and the refined pose scored better
+  bool refined = false;         // a refinement was run
+  double cost_before = 0;       // q's silhouette cost (search resolution)
+  double cost = 0;              // the kept pose's
+  int scored = 0;               // poses scored
+  PoseRefineResult refinement;  // when moved
+};
+Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTarget& target,
+                                     const PoseFitData& fit, const Eigen::VectorXd& q, double cost,
+                                     double margin, const PoseRefineOptions& refine, int threads,
+                                     PoseRefiner* refiner);
+
 // The mirror image of pose q of a canonical-skeleton body in the vertical plane through the
 // root along its heading: left and right joints' values swapped, the lateral-bend and twist of
 // the trunk, neck and head and the root's roll negated.

@@ -166,6 +166,11 @@ Status TrackStageOptions::Validate() const {
   if (!(rekey_drop >= 0 && rekey_drop <= 1)) return bad("rekey_drop", "must be in [0, 1]");
   if (rekey_wait < 1) return bad("rekey_wait", "must be >= 1");
   if (rescue_passes < 0) return bad("rescue_passes", "must be >= 0");
+  if (!(limb_search_drop >= 0 && limb_search_drop <= 1)) {
+    return bad("limb_search_drop", "must be in [0, 1]");
+  }
+  if (limb_search_window < 1) return bad("limb_search_window", "must be >= 1");
+  if (limb_search_wait < 1) return bad("limb_search_wait", "must be >= 1");
   if (!(lost_iou >= 0 && lost_iou <= rekey_iou))
     return bad("lost_iou", "must be in [0, rekey_iou]");
   if (!(key_frame_margin >= 0 && std::isfinite(key_frame_margin))) {
@@ -342,6 +347,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   std::vector<std::vector<PointAnchor>> frame_anchors(n);
   std::vector<bool> replaced(n, false);  // the frame's pose is a key frame's, not the tracked one
   int last_key = -1;                     // position of the last key frame
+  int last_limb_search = -1000000;       // position of the last limb search
   double last_key_iou = 1.0;             // the mean IoU of the pose kept there
   // Agreement poor enough for a key frame: below rekey_iou, and dropped since the last key frame
   // or not bettered by it for rekey_wait frames.
@@ -385,10 +391,10 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     Eigen::VectorXd predicted;
     if (k >= 1) {
       predicted = report.frames[k - 1].q;
-      // No velocity across a pose that a key frame replaced or a rescue solve found: the step
-      // into it is the tracking's drift or a jump in the data, not motion.
+      // No velocity across a pose that a key frame replaced, a rescue solve or the limb search
+      // found: the step into it is the tracking's drift or a jump in the data, not motion.
       if (k >= 2 && report.frames[k - 1].valid && report.frames[k - 2].valid && !replaced[k - 1] &&
-          !report.frames[k - 1].rescued) {
+          !report.frames[k - 1].rescued && !report.frames[k - 1].limbs_moved) {
         predicted += options.prediction_damping *
                      PoseDifference(sk, report.frames[k - 1].q, report.frames[k - 2].q);
       }
@@ -524,6 +530,33 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
           q = r->q;
           s = s2;
           fr.rescued = true;
+        }
+      }
+      // A limb lost in a fast swing: the agreement drops below that of the frames before.
+      if (options.limb_search && k - last_limb_search >= options.limb_search_wait) {
+        double recent = 0;
+        for (int i = std::max(0, k - options.limb_search_window); i < k; ++i) {
+          if (report.frames[i].valid) recent = std::max(recent, report.frames[i].mean_iou);
+        }
+        if (s.mean_iou < recent - options.limb_search_drop) {
+          last_limb_search = k;
+          PoseRefineOptions longer = refine;
+          longer.outer_iterations = std::max(refine.outer_iterations, options.rescue_passes);
+          longer.solver_iterations = std::max(refine.solver_iterations, 15);
+          auto limbs = SearchLimbs(body, *f.target, data, q, -1.0, init.limb_margin, longer,
+                                   refine.threads, refiner.get());
+          if (!limbs.ok()) {
+            return limbs.status().WithContext("track: frame " + std::to_string(fr.frame));
+          }
+          if (limbs->moved) {
+            const SilhouetteScore s2 = overlap(f, limbs->q);
+            if (s2.mean_iou > s.mean_iou) {
+              q = limbs->q;
+              s = s2;
+              r = PoseRefineResult(limbs->refinement);
+              fr.limbs_moved = true;
+            }
+          }
         }
       }
       fr.model_to_hull_rms = r->model_to_hull_rms;

@@ -64,6 +64,16 @@ struct TrackStageOptions {
   // (a swinging leg) can be more than a frame's two passes away from the prediction, and the
   // longer solve catches them for a fraction of a global fit's cost.
   int rescue_passes = 6;
+  // A tracked frame whose mean IoU has fallen more than limb_search_drop (in [0, 1], default
+  // 0.03) below the best of the last limb_search_window (>= 1, default 10) frames is searched
+  // limb by limb from its pose (recon/fit/pose_init.h, SearchLimbs), at most once every
+  // limb_search_wait frames (>= 1, default 5); the result is kept if its IoU is higher. A limb
+  // swung faster than the prediction follows ends further from it than the correspondences
+  // reach, and the rest of the body still agrees well enough that no key frame is due.
+  bool limb_search = true;
+  double limb_search_drop = 0.03;
+  int limb_search_window = 10;
+  int limb_search_wait = 5;
   // A key-frame pose replaces a tracked one that still agrees (mean IoU >= rekey_iou) only when
   // its silhouette cost (fit/silhouette_score.h) is lower by more than this, >= 0; default 0.05.
   double key_frame_margin = 0.05;
@@ -122,6 +132,8 @@ struct TrackFrameReport {
   // Its agreement was poor after the usual passes, and solving again with rescue_passes bettered
   // it (the pose kept is that solve's).
   bool rescued = false;
+  // Its agreement had dropped, and the limb search (limb_search) moved a limb for a higher IoU.
+  bool limbs_moved = false;
   // The frame before was lost (or had no hull): the pose tracked on from it and the global fit
   // were both found, and the better kept.
   bool reinitialised = false;

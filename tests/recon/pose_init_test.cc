@@ -309,6 +309,66 @@ TEST_F(PoseInitTest, TheLimbSearchFindsLimbsNoHypothesisReached) {
   }
 }
 
+// The limb search alone, as tracking calls it: from the right pose with one arm or leg moved
+// far (beyond the refinement's reach), it brings the limb back; from the right pose itself it
+// changes nothing that matters.
+TEST_F(PoseInitTest, SearchLimbsBringsBackALimbMovedFarFromItsPlace) {
+  const Skeleton& sk = body_->skeleton;
+  const std::vector<std::string> names = sk.DofNames();
+  auto dof = [&](const std::string& name) {
+    const auto it = std::find(names.begin(), names.end(), name);
+    EXPECT_NE(it, names.end()) << name;
+    return static_cast<int>(it - names.begin());
+  };
+  Eigen::VectorXd truth = (*poses_)[30];
+  truth[0] = 0.2;
+  truth[1] = -0.1;
+  truth[3] = 1.3;
+  const Frame frame = MakeFrame(truth, *cameras_);
+  ASSERT_NE(frame.caster, nullptr);
+  ASSERT_NE(frame.target, nullptr);
+  const PoseFitData fit = MakePoseFitData(&frame.hull.mesh, frame.caster.get(), *frame.target);
+  auto refiner = PoseRefiner::Create(*body_);
+  ASSERT_TRUE(refiner.ok()) << refiner.status().ToString();
+  const PoseInitOptions init;
+  const std::vector<std::pair<const char*, std::vector<std::pair<std::string, double>>>> moves = {
+      {"left arm raised", {{"left_shoulder.abduction", 2.0}, {"left_elbow.flexion", 1.0}}},
+      {"right arm forwards", {{"right_shoulder.flexion", 1.6}}},
+      {"left leg kicked forwards", {{"left_hip.flexion", 1.2}, {"left_knee.flexion", 0.2}}},
+  };
+  for (const auto& [label, values] : moves) {
+    Eigen::VectorXd q = truth;
+    for (const auto& [name, value] : values) q[dof(name)] = value;
+    q = sk.Clamp(q);
+    const double before = JointError(q, truth);
+    auto r = SearchLimbs(*body_, *frame.target, fit, q, -1.0, init.limb_margin, init.full, 0,
+                         refiner->get());
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    const double after = JointError(r->q, truth);
+    std::printf("%s: joint error %.1f mm -> %.1f mm, cost %.4f -> %.4f, %d poses scored\n", label,
+                1000 * before, 1000 * after, r->cost_before, r->cost, r->scored);
+    EXPECT_GT(before, 0.04) << label;  // far: the move is not a small one
+    EXPECT_TRUE(r->moved) << label;
+    EXPECT_LT(r->cost, r->cost_before) << label;
+    EXPECT_LT(after, 0.015) << label;
+  }
+  // From the right pose: whatever it keeps is as good.
+  auto same = SearchLimbs(*body_, *frame.target, fit, truth, -1.0, init.limb_margin, init.full, 0,
+                          refiner->get());
+  ASSERT_TRUE(same.ok()) << same.status().ToString();
+  EXPECT_LT(JointError(same->q, truth), 0.01);
+  // Bad inputs are errors, not crashes.
+  EXPECT_FALSE(
+      SearchLimbs(*body_, *frame.target, fit, truth, -1.0, init.limb_margin, init.full, 0, nullptr)
+          .ok());
+  EXPECT_FALSE(SearchLimbs(*body_, *frame.target, fit, truth.head(5), -1.0, init.limb_margin,
+                           init.full, 0, refiner->get())
+                   .ok());
+  EXPECT_FALSE(
+      SearchLimbs(*body_, *frame.target, fit, truth, -1.0, -0.5, init.full, 0, refiner->get())
+          .ok());
+}
+
 TEST_F(PoseInitTest, MissingInputsAreErrors) {
   PoseInitData data;
   auto r = InitialisePose(*body_, data);

@@ -556,6 +556,18 @@ TEST(TrackStageTest, BadOptionsAndPosesAreClearErrors) {
   o.rekey_wait = 0;
   EXPECT_NE(o.Validate().message().find("rekey_wait"), std::string::npos);
   o = TrackStageOptions();
+  o.limb_search_drop = 1.5;
+  EXPECT_NE(o.Validate().message().find("limb_search_drop"), std::string::npos);
+  o = TrackStageOptions();
+  o.limb_search_window = 0;
+  EXPECT_NE(o.Validate().message().find("limb_search_window"), std::string::npos);
+  o = TrackStageOptions();
+  o.limb_search_wait = 0;
+  EXPECT_NE(o.Validate().message().find("limb_search_wait"), std::string::npos);
+  o = TrackStageOptions();
+  o.init.limb_margin = -1;
+  EXPECT_NE(o.Validate().message().find("limb_margin"), std::string::npos);
+  o = TrackStageOptions();
   o.contact_lift = 0;
   EXPECT_NE(o.Validate().message().find("contact_lift"), std::string::npos);
   o = TrackStageOptions();
