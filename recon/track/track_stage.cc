@@ -553,7 +553,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
             if (s2.mean_iou > s.mean_iou) {
               q = limbs->q;
               s = s2;
-              r = PoseRefineResult(limbs->refinement);
+              r = std::move(limbs->refinement);
               fr.limbs_moved = true;
             }
           }

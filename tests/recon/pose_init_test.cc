@@ -73,6 +73,28 @@ class PoseInitTest : public ::testing::Test {
     return f;
   }
 
+  // The rest pose with the named dofs set (radians).
+  static Eigen::VectorXd PoseWith(const std::vector<std::pair<std::string, double>>& values) {
+    const std::vector<std::string> names = body_->skeleton.DofNames();
+    Eigen::VectorXd q = body_->RestPose();
+    for (const auto& [name, value] : values) {
+      const auto it = std::find(names.begin(), names.end(), name);
+      EXPECT_NE(it, names.end()) << name;
+      if (it != names.end()) q[it - names.begin()] = value;
+    }
+    return q;
+  }
+
+  // Pose q moved to (x, y) = place[0..1] at heading place[2], stood on the floor.
+  static Eigen::VectorXd PlacedOnTheFloor(Eigen::VectorXd q, const double place[3]) {
+    q[0] = place[0];
+    q[1] = place[1];
+    q[3] = place[2];
+    q[2] = 0;
+    q[2] = -body_->PosedVertices(q).col(2).minCoeff();
+    return q;
+  }
+
   // Mean distance between the joints of two poses (m).
   static double JointError(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
     const Points3 ja = ForwardKinematics(body_->skeleton, a).JointPositions();
@@ -186,48 +208,32 @@ int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& po
 // forwards; and a kneel, far below the standing height. Each at three places and headings must
 // be found like the motion's poses.
 TEST_F(PoseInitTest, FindsAHandAboveTheHeadARaisedKneeAKickAndAKneel) {
-  const Skeleton& sk = body_->skeleton;
-  const std::vector<std::string> names = sk.DofNames();
-  auto pose = [&](const std::vector<std::pair<std::string, double>>& values) {
-    Eigen::VectorXd q = body_->RestPose();
-    for (const auto& [name, value] : values) {
-      const auto it = std::find(names.begin(), names.end(), name);
-      EXPECT_NE(it, names.end()) << name;
-      if (it != names.end()) q[it - names.begin()] = value;
-    }
-    return q;
-  };
   const std::vector<std::pair<const char*, Eigen::VectorXd>> poses = {
       {"hand above the head",
-       pose({{"right_shoulder.abduction", 2.2}, {"left_shoulder.abduction", -0.65}})},
-      {"raised knee", pose({{"left_hip.flexion", 1.6},
-                            {"left_knee.flexion", 1.9},
-                            {"left_shoulder.abduction", -0.6},
-                            {"right_shoulder.abduction", -0.6}})},
-      {"kick", pose({{"right_hip.flexion", 1.3},
-                     {"right_knee.flexion", 0.2},
-                     {"left_shoulder.abduction", -0.4},
-                     {"right_shoulder.abduction", -0.4},
-                     {"left_shoulder.flexion", 0.5}})},
-      {"kneeling on the left knee", pose({{"left_hip.flexion", 0.35},
-                                          {"left_knee.flexion", 1.9},
-                                          {"left_ankle.dorsiflexion", -0.4},
-                                          {"right_hip.flexion", 1.25},
-                                          {"right_knee.flexion", 1.4},
-                                          {"spine.flexion", 0.3},
-                                          {"left_shoulder.abduction", -0.5},
-                                          {"right_shoulder.abduction", -0.3},
-                                          {"right_shoulder.flexion", 0.6}})},
+       PoseWith({{"right_shoulder.abduction", 2.2}, {"left_shoulder.abduction", -0.65}})},
+      {"raised knee", PoseWith({{"left_hip.flexion", 1.6},
+                                {"left_knee.flexion", 1.9},
+                                {"left_shoulder.abduction", -0.6},
+                                {"right_shoulder.abduction", -0.6}})},
+      {"kick", PoseWith({{"right_hip.flexion", 1.3},
+                         {"right_knee.flexion", 0.2},
+                         {"left_shoulder.abduction", -0.4},
+                         {"right_shoulder.abduction", -0.4},
+                         {"left_shoulder.flexion", 0.5}})},
+      {"kneeling on the left knee", PoseWith({{"left_hip.flexion", 0.35},
+                                              {"left_knee.flexion", 1.9},
+                                              {"left_ankle.dorsiflexion", -0.4},
+                                              {"right_hip.flexion", 1.25},
+                                              {"right_knee.flexion", 1.4},
+                                              {"spine.flexion", 0.3},
+                                              {"left_shoulder.abduction", -0.5},
+                                              {"right_shoulder.abduction", -0.3},
+                                              {"right_shoulder.flexion", 0.6}})},
   };
   const double places[3][3] = {{0.3, -0.2, 0.4}, {-0.4, 0.1, 2.3}, {0.1, 0.4, -1.9}};
   for (const auto& [label, rest_q] : poses) {
     for (const auto& place : places) {
-      Eigen::VectorXd truth = rest_q;
-      truth[0] = place[0];
-      truth[1] = place[1];
-      truth[3] = place[2];
-      truth[2] = 0;
-      truth[2] = -body_->PosedVertices(truth).col(2).minCoeff();  // stood on the floor
+      const Eigen::VectorXd truth = PlacedOnTheFloor(rest_q, place);
       const Frame frame = MakeFrame(truth, *cameras_);
       ASSERT_NE(frame.caster, nullptr);
       ASSERT_NE(frame.target, nullptr);
@@ -250,39 +256,23 @@ TEST_F(PoseInitTest, FindsAHandAboveTheHeadARaisedKneeAKickAndAKneel) {
 // off); and hands on the hips, which the other steps already find, where the limb search must
 // not make things worse. The search without step 5 is printed for comparison.
 TEST_F(PoseInitTest, TheLimbSearchFindsLimbsNoHypothesisReached) {
-  const Skeleton& sk = body_->skeleton;
-  const std::vector<std::string> names = sk.DofNames();
-  auto pose = [&](const std::vector<std::pair<std::string, double>>& values) {
-    Eigen::VectorXd q = body_->RestPose();
-    for (const auto& [name, value] : values) {
-      const auto it = std::find(names.begin(), names.end(), name);
-      EXPECT_NE(it, names.end()) << name;
-      if (it != names.end()) q[it - names.begin()] = value;
-    }
-    return q;
-  };
   const std::vector<std::pair<const char*, Eigen::VectorXd>> poses = {
-      {"an arm across the chest", pose({{"right_shoulder.flexion", 1.3},
-                                        {"right_shoulder.abduction", -0.2},
-                                        {"right_shoulder.twist", 0.6},
-                                        {"right_elbow.flexion", 1.9},
-                                        {"left_shoulder.abduction", -0.6}})},
-      {"hands on the hips", pose({{"left_shoulder.abduction", -0.2},
-                                  {"left_shoulder.flexion", -0.3},
-                                  {"left_elbow.flexion", 1.6},
-                                  {"right_shoulder.abduction", -0.2},
-                                  {"right_shoulder.flexion", -0.3},
-                                  {"right_elbow.flexion", 1.6}})},
+      {"an arm across the chest", PoseWith({{"right_shoulder.flexion", 1.3},
+                                            {"right_shoulder.abduction", -0.2},
+                                            {"right_shoulder.twist", 0.6},
+                                            {"right_elbow.flexion", 1.9},
+                                            {"left_shoulder.abduction", -0.6}})},
+      {"hands on the hips", PoseWith({{"left_shoulder.abduction", -0.2},
+                                      {"left_shoulder.flexion", -0.3},
+                                      {"left_elbow.flexion", 1.6},
+                                      {"right_shoulder.abduction", -0.2},
+                                      {"right_shoulder.flexion", -0.3},
+                                      {"right_elbow.flexion", 1.6}})},
   };
   const double places[2][3] = {{0.2, -0.3, 0.9}, {-0.3, 0.2, -2.4}};
   for (const auto& [label, rest_q] : poses) {
     for (const auto& place : places) {
-      Eigen::VectorXd truth = rest_q;
-      truth[0] = place[0];
-      truth[1] = place[1];
-      truth[3] = place[2];
-      truth[2] = 0;
-      truth[2] = -body_->PosedVertices(truth).col(2).minCoeff();
+      const Eigen::VectorXd truth = PlacedOnTheFloor(rest_q, place);
       const Frame frame = MakeFrame(truth, *cameras_);
       ASSERT_NE(frame.caster, nullptr);
       ASSERT_NE(frame.target, nullptr);
