@@ -67,6 +67,7 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
                       {"drift_window", f.drift_window},
                       {"drift_ramp", f.drift_ramp},
                       {"rescued", f.rescued},
+                      {"limbs_searched", f.limbs_searched},
                       {"limbs_moved", f.limbs_moved},
                       {"reinitialised", f.reinitialised},
                       {"tracked_cost", f.tracked_cost},

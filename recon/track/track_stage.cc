@@ -540,6 +540,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
         }
         if (s.mean_iou < recent - options.limb_search_drop) {
           last_limb_search = k;
+          fr.limbs_searched = true;
           PoseRefineOptions longer = refine;
           longer.outer_iterations = std::max(refine.outer_iterations, options.rescue_passes);
           longer.solver_iterations = std::max(refine.solver_iterations, 15);

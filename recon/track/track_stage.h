@@ -70,7 +70,10 @@ struct TrackStageOptions {
   // limb_search_wait frames (>= 1, default 5); the result is kept if its IoU is higher. A limb
   // swung faster than the prediction follows ends further from it than the correspondences
   // reach, and the rest of the body still agrees well enough that no key frame is due.
-  bool limb_search = true;
+  // Default off: each search scores about 860 poses (0.45 s). On the accuracy benchmark it
+  // bettered only template_far 131_01 (MPJPE 24.1 -> 22.9 mm) and made its tracking 70% slower
+  // (12.1 -> 20.7 s); on track_benchmark's 400-frame clip it cost 17 ms a frame for no change.
+  bool limb_search = false;
   double limb_search_drop = 0.03;
   int limb_search_window = 10;
   int limb_search_wait = 5;
@@ -132,7 +135,9 @@ struct TrackFrameReport {
   // Its agreement was poor after the usual passes, and solving again with rescue_passes bettered
   // it (the pose kept is that solve's).
   bool rescued = false;
-  // Its agreement had dropped, and the limb search (limb_search) moved a limb for a higher IoU.
+  // Its agreement had dropped and the limb search (limb_search) ran; and it moved a limb for a
+  // higher IoU.
+  bool limbs_searched = false;
   bool limbs_moved = false;
   // The frame before was lost (or had no hull): the pose tracked on from it and the global fit
   // were both found, and the better kept.

@@ -463,6 +463,37 @@ TEST(TrackStageTest, ACutInTheMotionIsNotExtrapolated) {
   EXPECT_GE(acc.valid_share, 1.0);
 }
 
+// The limb search on tracked frames (off by default), made to run wherever a frame agrees less
+// than the best of the frames before it: it runs at most every limb_search_wait frames, moves a
+// limb only for a higher IoU, and the accuracy bounds hold as without it.
+TEST(TrackStageTest, TheLimbSearchOnTrackedFramesKeepsTheBounds) {
+  TrackStageOptions to;
+  to.limb_search = true;
+  to.limb_search_drop = 0;
+  const fs::path& dir = SharedCapture();
+  const Tracked t = FitAndTrack(dir, {}, to);
+  ASSERT_EQ(t.track.frames.size(), 40u);
+  int searched = 0, moved = 0, last = -1000;
+  for (int k = 0; k < static_cast<int>(t.track.frames.size()); ++k) {
+    const TrackFrameReport& f = t.track.frames[k];
+    if (f.limbs_moved) {
+      EXPECT_TRUE(f.limbs_searched) << "frame " << f.frame;
+      ++moved;
+    }
+    if (!f.limbs_searched) continue;
+    EXPECT_GE(k - last, to.limb_search_wait) << "frame " << f.frame;
+    last = k;
+    ++searched;
+  }
+  const MotionAccuracy acc = Measure(dir, t.fit.body, t.track);
+  std::printf("limb searches %d, limbs moved %d, MPJPE %.1f mm, offset-free %.1f mm\n", searched,
+              moved, 1000 * acc.mpjpe, 1000 * acc.offset_free);
+  EXPECT_GE(searched, 3);
+  EXPECT_LE(acc.mpjpe, 0.030);
+  EXPECT_LE(acc.offset_free, 0.015);
+  EXPECT_GE(acc.valid_share, 0.98);
+}
+
 // A frame with no hull (every mask blank) is lost; the frame after it re-initialises. Both the
 // global fit and the pose tracked on from the lost frame are found there, and the one of lower
 // silhouette cost is kept: a global search can land on a worse pose than the one tracking nearly
