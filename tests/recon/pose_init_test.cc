@@ -27,6 +27,15 @@ struct Frame {
   HullResult hull;
   std::unique_ptr<RayCaster> caster;
   std::unique_ptr<SilhouetteTarget> target;
+
+  // The search's view of this frame (pointers into it).
+  PoseInitData Data() const {
+    PoseInitData data;
+    data.hull = &hull.mesh;
+    data.hull_caster = caster.get();
+    data.target = target.get();
+    return data;
+  }
 };
 
 class PoseInitTest : public ::testing::Test {
@@ -181,11 +190,7 @@ int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& po
       ADD_FAILURE() << "no hull";
       continue;
     }
-    PoseInitData data;
-    data.hull = &frame.hull.mesh;
-    data.hull_caster = frame.caster.get();
-    data.target = frame.target.get();
-    auto found = InitialisePose(body, data);
+    auto found = InitialisePose(body, frame.Data());
     if (!found.ok()) {
       ADD_FAILURE() << found.status().ToString();
       continue;
@@ -237,10 +242,7 @@ TEST_F(PoseInitTest, FindsAHandAboveTheHeadARaisedKneeAKickAndAKneel) {
       const Frame frame = MakeFrame(truth, *cameras_);
       ASSERT_NE(frame.caster, nullptr);
       ASSERT_NE(frame.target, nullptr);
-      PoseInitData data;
-      data.hull = &frame.hull.mesh;
-      data.hull_caster = frame.caster.get();
-      data.target = frame.target.get();
+      const PoseInitData data = frame.Data();
       auto found = InitialisePose(*body_, data);
       ASSERT_TRUE(found.ok()) << found.status().ToString();
       const double error = JointError(found->q, truth);
@@ -276,10 +278,7 @@ TEST_F(PoseInitTest, TheLimbSearchFindsLimbsNoHypothesisReached) {
       const Frame frame = MakeFrame(truth, *cameras_);
       ASSERT_NE(frame.caster, nullptr);
       ASSERT_NE(frame.target, nullptr);
-      PoseInitData data;
-      data.hull = &frame.hull.mesh;
-      data.hull_caster = frame.caster.get();
-      data.target = frame.target.get();
+      const PoseInitData data = frame.Data();
       PoseInitOptions without;
       without.search_limbs = false;
       auto plain = InitialisePose(*body_, data, without);
@@ -367,10 +366,7 @@ TEST_F(PoseInitTest, MissingInputsAreErrors) {
   PoseInitOptions bad;
   bad.headings = 0;
   const Frame frame = MakeFrame((*poses_)[0], *cameras_);
-  data.hull = &frame.hull.mesh;
-  data.hull_caster = frame.caster.get();
-  data.target = frame.target.get();
-  r = InitialisePose(*body_, data, bad);
+  r = InitialisePose(*body_, frame.Data(), bad);
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.status().message().find("headings"), std::string::npos) << r.status().ToString();
 }
