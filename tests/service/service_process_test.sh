@@ -17,6 +17,8 @@ cleanup() { [ -n "$SERVER_PID" ] && kill -9 "$SERVER_PID" 2>/dev/null || true; }
 trap cleanup EXIT
 
 "$MOCAP" synth --out captures/walk --frames 3 --cameras 4 --resolution 256 --focal 110 >/dev/null
+# A longer one for the crash, so that the job is still running when it is killed.
+"$MOCAP" synth --out captures/long --frames 12 --cameras 4 --resolution 256 --focal 110 >/dev/null
 
 start_server() {
   rm -f port
@@ -41,23 +43,27 @@ done
 [ "$(ls fetched/hulls | wc -l)" = "$(ls direct/hulls | wc -l)" ] || fail "hull count differs"
 echo "end to end: $(ls fetched/hulls | wc -l) hulls identical to mocap hull's"
 
-# 2. SIGKILL in the middle of a job; the restarted server runs it again to completion, once.
-ID2=$("$MOCAP" submit captures/walk --kind hulls --idempotency-key crash 2>/dev/null)
-for _ in $(seq 1 200); do
-  "$MOCAP" jobs --state running 2>/dev/null | grep -q "$ID2" && break; sleep 0.05
+# 2. SIGKILL in the middle of a job (once its log shows the second of 12 hulls done); the
+# restarted server runs it again to completion, once.
+ID2=$("$MOCAP" submit captures/long --kind hulls --idempotency-key crash 2>/dev/null)
+for _ in $(seq 1 600); do
+  grep -q "hull .* frame 1$" "data/jobs/$ID2/job.log" 2>/dev/null && break; sleep 0.05
 done
-sleep 1
+grep -q "hull .* frame 1$" "data/jobs/$ID2/job.log" || fail "job $ID2 made no progress"
+grep -q "succeeded" "data/jobs/$ID2/job.log" && fail "job $ID2 ended before the kill"
 kill -9 "$SERVER_PID"; wait "$SERVER_PID" 2>/dev/null || true
 start_server
 "$MOCAP" watch "$ID2" 2>/dev/null || fail "the interrupted job did not complete"
 [ "$("$MOCAP" jobs 2>/dev/null | grep -c "$ID2")" = 1 ] || fail "job $ID2 lost or duplicated"
-ID3=$("$MOCAP" submit captures/walk --kind hulls --idempotency-key crash 2>/dev/null)
+ID3=$("$MOCAP" submit captures/long --kind hulls --idempotency-key crash 2>/dev/null)
 [ "$ID3" = "$ID2" ] || fail "the idempotency key gave a new job after the restart"
 "$MOCAP" fetch "$ID2" --out crashed >/dev/null || fail "fetch $ID2"
 find data/jobs -name '*.tmp*' | grep -q . && fail "temporary files left: $(find data/jobs -name '*.tmp*')"
-for f in direct/hulls/*.ply; do
+"$MOCAP" hull captures/long --out direct_long >/dev/null 2>&1 || fail "mocap hull of the long capture"
+for f in direct_long/hulls/*.ply; do
   cmp -s "$f" "crashed/hulls/$(basename "$f")" || fail "hull $(basename "$f") after the crash differs"
 done
+[ "$(ls crashed/hulls | wc -l)" = 12 ] || fail "$(ls crashed/hulls | wc -l) hulls after the crash, not 12"
 grep -q "attempt 2" "crashed/job.log" || fail "the job log does not show the second attempt"
 echo "crash: job $ID2 completed after SIGKILL, once, with whole files"
 
