@@ -27,4 +27,5 @@ mocap_add_library(mocap_model
     mocap::openmesh
     nlohmann_json::nlohmann_json
     CGAL::CGAL
+    OpenMP::OpenMP_CXX
 )

@@ -5,8 +5,6 @@
 #include <cstdint>
 #include <limits>
 #include <string>
-#include <system_error>
-#include <thread>
 #include <tuple>
 
 namespace mocap {
@@ -83,9 +81,9 @@ const KuhnTables& Tables() {
   return tables;
 }
 
-// The triangles of a whole cube per inside mask (bit c set if corner c is inside), the six
-// tetrahedra's in the order of the tetrahedra: the crossed cube edges in the order of their
-// first use, and each triangle as three indices into them.
+// The triangles of a whole cube per inside mask (bit c set if corner c is inside): the crossed
+// cube edges in the order of their first use, and each triangle as three indices into them,
+// facing the outside corners.
 struct CubeCases {
   struct Edge {
     uint8_t lo, hi;  // cube corners, lo's offset bits a subset of hi's
@@ -96,123 +94,155 @@ struct CubeCases {
   };
   Case cases[256];
 
-  CubeCases() {
-    const KuhnTables& tables = Tables();
+  explicit CubeCases(IsoSurfaceMethod method) {
     for (int mask = 1; mask < 255; ++mask) {
-      Case& c = cases[mask];
-      for (int t = 0; t < 6; ++t) {
-        int tmask = 0;
-        for (int v = 0; v < 4; ++v) tmask |= ((mask >> tables.corners[t][v]) & 1) << v;
-        for (const TetTriangle& tri : tables.triangles[t][tmask]) {
-          std::array<uint8_t, 3> local;
-          for (int e = 0; e < 3; ++e) {
-            int a = tables.corners[t][tri.in[e]], b = tables.corners[t][tri.out[e]];
-            if ((a & b) != a) std::swap(a, b);
-            size_t n = 0;
-            while (n < c.edges.size() && !(c.edges[n].lo == a && c.edges[n].hi == b)) ++n;
-            if (n == c.edges.size()) {
-              c.edges.push_back({static_cast<uint8_t>(a), static_cast<uint8_t>(b)});
-            }
-            local[e] = static_cast<uint8_t>(n);
-          }
-          c.triangles.push_back(local);
+      if (method == IsoSurfaceMethod::kTetrahedra) {
+        BuildTetrahedra(mask);
+      } else {
+        BuildCube(mask);
+      }
+    }
+  }
+
+  // The triangle through cube edges (a0, b0), (a1, b1), (a2, b2) (corner pairs in any order).
+  void Add(int mask, const std::array<std::array<int, 2>, 3>& tri) {
+    Case& c = cases[mask];
+    std::array<uint8_t, 3> local;
+    for (int e = 0; e < 3; ++e) {
+      int a = tri[e][0], b = tri[e][1];
+      if ((a & b) != a) std::swap(a, b);
+      size_t n = 0;
+      while (n < c.edges.size() && !(c.edges[n].lo == a && c.edges[n].hi == b)) ++n;
+      if (n == c.edges.size())
+        c.edges.push_back({static_cast<uint8_t>(a), static_cast<uint8_t>(b)});
+      local[e] = static_cast<uint8_t>(n);
+    }
+    c.triangles.push_back(local);
+  }
+
+  // The six tetrahedra's triangles, in the order of the tetrahedra.
+  void BuildTetrahedra(int mask) {
+    const KuhnTables& tables = Tables();
+    for (int t = 0; t < 6; ++t) {
+      int tmask = 0;
+      for (int v = 0; v < 4; ++v) tmask |= ((mask >> tables.corners[t][v]) & 1) << v;
+      for (const TetTriangle& tri : tables.triangles[t][tmask]) {
+        std::array<std::array<int, 2>, 3> edges;
+        for (int e = 0; e < 3; ++e) {
+          edges[e] = {tables.corners[t][tri.in[e]], tables.corners[t][tri.out[e]]};
         }
+        Add(mask, edges);
+      }
+    }
+  }
+
+  // Marching cubes by loops on the cube's surface (see the header). Points are in doubled
+  // integer coordinates (an edge's vertex at the sum of its corners' offsets, its midpoint), so
+  // the orientation tests and the choice of triangulation are exact.
+  void BuildCube(int mask) {
+    // The faces' corners in cyclic order, and their outward normals.
+    static const int kFaces[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4},
+                                     {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};
+    static const int kNormals[6][3] = {{-1, 0, 0}, {1, 0, 0},  {0, -1, 0},
+                                       {0, 1, 0},  {0, 0, -1}, {0, 0, 1}};
+    auto inside = [&](int c) { return ((mask >> c) & 1) != 0; };
+    auto key = [](int a, int b) { return std::min(a, b) * 8 + std::max(a, b); };
+    auto mid = [](int a, int b) -> Eigen::Vector3i { return CornerOffset(a) + CornerOffset(b); };
+    // Oriented segments: next[key of the start edge] = the end edge, with the corner the
+    // segment cuts off on its right seen from outside the cube when that corner is inside, on
+    // its left when outside; so every loop runs clockwise around the inside seen from outside
+    // the cube, and its triangles face the outside corners.
+    int next[64];
+    std::fill(next, next + 64, -1);
+    std::array<int, 2> ends[64];
+    auto segment = [&](int f, std::array<int, 2> p, std::array<int, 2> q, int cut) {
+      const Eigen::Vector3i n(kNormals[f][0], kNormals[f][1], kNormals[f][2]);
+      const Eigen::Vector3i pm = mid(p[0], p[1]), qm = mid(q[0], q[1]);
+      const Eigen::Vector3i r = 2 * CornerOffset(cut) - pm;
+      const int side = (qm - pm).cross(r).dot(n);  // > 0: `cut` on the left
+      if ((side > 0) == inside(cut)) std::swap(p, q);
+      next[key(p[0], p[1])] = key(q[0], q[1]);
+      ends[key(p[0], p[1])] = p;
+      ends[key(q[0], q[1])] = q;
+    };
+    for (int f = 0; f < 6; ++f) {
+      const int* c = kFaces[f];
+      int crossed[4], num_crossed = 0, num_inside = 0;
+      for (int k = 0; k < 4; ++k) {
+        num_inside += inside(c[k]);
+        if (inside(c[k]) != inside(c[(k + 1) % 4])) crossed[num_crossed++] = k;
+      }
+      if (num_crossed == 2) {
+        // The corner to cut: the lone inside or outside one, else one of two inside neighbours.
+        int cut = -1;
+        for (int k = 0; k < 4 && cut < 0; ++k) {
+          const int same =
+              (inside(c[(k + 1) % 4]) == inside(c[k])) + (inside(c[(k + 3) % 4]) == inside(c[k]));
+          if (same == 0 || (num_inside == 2 && inside(c[k]))) cut = c[k];
+        }
+        const int e0 = crossed[0], e1 = crossed[1];
+        segment(f, {c[e0], c[(e0 + 1) % 4]}, {c[e1], c[(e1 + 1) % 4]}, cut);
+      } else if (num_crossed == 4) {
+        for (int k = 0; k < 4; ++k) {
+          if (!inside(c[k])) continue;
+          segment(f, {c[(k + 3) % 4], c[k]}, {c[k], c[(k + 1) % 4]}, c[k]);
+        }
+      }
+    }
+    bool used[64] = {};
+    for (int start = 0; start < 64; ++start) {
+      if (next[start] < 0 || used[start]) continue;
+      std::vector<int> loop;
+      for (int e = start; !used[e]; e = next[e]) {
+        used[e] = true;
+        loop.push_back(e);
+      }
+      const int m = static_cast<int>(loop.size());
+      // The fan whose smallest triangle is largest among those whose triangles all turn the
+      // way of the loop (its Newell normal) and whose diagonals do not lie in a face of the
+      // cube (there they would meet the triangles of the neighbouring cube); the first such
+      // apex on ties.
+      std::vector<Eigen::Vector3i> p(m);
+      for (int v = 0; v < m; ++v) p[v] = mid(ends[loop[v]][0], ends[loop[v]][1]);
+      Eigen::Vector3i normal = Eigen::Vector3i::Zero();
+      for (int v = 0; v < m; ++v) normal += p[v].cross(p[(v + 1) % m]);
+      // Two vertices share a face when a coordinate is 0 (or 2) at both.
+      auto share_face = [&](int a, int b) {
+        for (int d = 0; d < 3; ++d) {
+          if (p[a][d] == p[b][d] && p[a][d] != 1) return true;
+        }
+        return false;
+      };
+      int best = -1;
+      double best_area = 0;
+      for (int apex = 0; apex < m; ++apex) {
+        double smallest = std::numeric_limits<double>::infinity();
+        for (int t = 1; t + 1 < m; ++t) {
+          const Eigen::Vector3i& a = p[apex];
+          const Eigen::Vector3i n = (p[(apex + t) % m] - a).cross(p[(apex + t + 1) % m] - a);
+          const bool crosses_face = t + 1 < m - 1 && share_face(apex, (apex + t + 1) % m);
+          smallest = std::min(smallest, n.dot(normal) > 0 && !crosses_face
+                                            ? std::sqrt(n.cast<double>().squaredNorm())
+                                            : -1.0);
+        }
+        if (smallest > best_area) {
+          best_area = smallest;
+          best = apex;
+        }
+      }
+      // Every loop of the 254 cases has such an apex (the tests check each case's surface).
+      best = std::max(best, 0);
+      for (int t = 1; t + 1 < m; ++t) {
+        Add(mask, {ends[loop[best]], ends[loop[(best + t) % m]], ends[loop[(best + t + 1) % m]]});
       }
     }
   }
 };
 
-const CubeCases& Cases() {
-  static const CubeCases cases;
-  return cases;
-}
-
-TriMesh Extract(const ScalarGrid& grid, double iso, const EdgeCrossingFn* crossing) {
-  TriMesh mesh;
-  mesh.V.resize(0, 3);
-  mesh.F.resize(0, 3);
-  if (!grid.Validate().ok()) return mesh;
-  const int nx = grid.dims[0], ny = grid.dims[1], nz = grid.dims[2];
-  if (nx < 2 || ny < 2 || nz < 2) return mesh;
-  const KuhnTables& tables = Tables();
-
-  // Inside flags, with the grid's boundary samples outside.
-  std::vector<uint8_t> inside(grid.values.size(), 0);
-  for (int k = 1; k + 1 < nz; ++k) {
-    for (int j = 1; j + 1 < ny; ++j) {
-      for (int i = 1; i + 1 < nx; ++i) {
-        const size_t s = grid.Index(i, j, k);
-        inside[s] = grid.values[s] < iso;
-      }
-    }
-  }
-  const size_t sx = 1, sy = static_cast<size_t>(nx), sz = static_cast<size_t>(nx) * ny;
-  const size_t corner_step[8] = {0, sx, sy, sx + sy, sz, sz + sx, sz + sy, sz + sx + sy};
-
-  // Vertex ids of the grid edges whose lower sample lies in slab z = k, for two slabs at a time:
-  // 7 edge directions (a non-zero 0/1 offset, code = dx + 2 dy + 4 dz) per sample.
-  const size_t slab_size = static_cast<size_t>(nx) * ny * 8;
-  std::vector<int> slab_ids[2] = {std::vector<int>(slab_size, -1), std::vector<int>(slab_size, -1)};
-  std::vector<Vec3> vertices;
-  std::vector<Eigen::Vector3i> faces;
-
-  auto vertex_on_edge = [&](const Eigen::Vector3i& ga, const Eigen::Vector3i& gb) -> int {
-    // Kuhn edges join samples whose offsets differ by a 0/1 vector: order them low to high.
-    const bool a_low = ga.sum() < gb.sum();
-    const Eigen::Vector3i lo = a_low ? ga : gb;
-    const Eigen::Vector3i hi = a_low ? gb : ga;
-    const Eigen::Vector3i d = hi - lo;
-    const int code = d.x() + 2 * d.y() + 4 * d.z();
-    int& id = slab_ids[lo.z() & 1][(static_cast<size_t>(lo.y()) * nx + lo.x()) * 8 + code];
-    if (id >= 0) return id;
-    const Vec3 pa = grid.Position(lo.x(), lo.y(), lo.z());
-    const Vec3 pb = grid.Position(hi.x(), hi.y(), hi.z());
-    const double fa = grid.at(lo.x(), lo.y(), lo.z());
-    const double fb = grid.at(hi.x(), hi.y(), hi.z());
-    double t = crossing != nullptr ? (*crossing)(pa, pb, fa, fb) : (iso - fa) / (fb - fa);
-    if (!std::isfinite(t)) t = 0.5;
-    t = std::clamp(t, 0.001, 0.999);
-    id = static_cast<int>(vertices.size());
-    vertices.push_back(pa + t * (pb - pa));
-    return id;
-  };
-
-  for (int k = 0; k + 1 < nz; ++k) {
-    // Slab k carries over from the previous layer of cubes; slab k + 1 starts empty.
-    std::fill(slab_ids[(k + 1) & 1].begin(), slab_ids[(k + 1) & 1].end(), -1);
-    if (k == 0) std::fill(slab_ids[0].begin(), slab_ids[0].end(), -1);
-    for (int j = 0; j + 1 < ny; ++j) {
-      for (int i = 0; i + 1 < nx; ++i) {
-        const size_t s0 = grid.Index(i, j, k);
-        int in[8];
-        int count = 0;
-        for (int c = 0; c < 8; ++c) {
-          in[c] = inside[s0 + corner_step[c]];
-          count += in[c];
-        }
-        if (count == 0 || count == 8) continue;
-        const Eigen::Vector3i base(i, j, k);
-        for (int t = 0; t < 6; ++t) {
-          int mask = 0;
-          for (int v = 0; v < 4; ++v) mask |= in[tables.corners[t][v]] << v;
-          for (const TetTriangle& tri : tables.triangles[t][mask]) {
-            Eigen::Vector3i f;
-            for (int e = 0; e < 3; ++e) {
-              f[e] = vertex_on_edge(base + CornerOffset(tables.corners[t][tri.in[e]]),
-                                    base + CornerOffset(tables.corners[t][tri.out[e]]));
-            }
-            faces.push_back(f);
-          }
-        }
-      }
-    }
-  }
-
-  mesh.V.resize(static_cast<Eigen::Index>(vertices.size()), 3);
-  for (size_t v = 0; v < vertices.size(); ++v) mesh.V.row(v) = vertices[v].transpose();
-  mesh.F.resize(static_cast<Eigen::Index>(faces.size()), 3);
-  for (size_t f = 0; f < faces.size(); ++f) mesh.F.row(f) = faces[f].transpose();
-  return mesh;
+const CubeCases& Cases(IsoSurfaceMethod method) {
+  static const CubeCases tetrahedra(IsoSurfaceMethod::kTetrahedra);
+  static const CubeCases cubes(IsoSurfaceMethod::kCubes);
+  return method == IsoSurfaceMethod::kTetrahedra ? tetrahedra : cubes;
 }
 
 // Per-sample and per-edge caches of two consecutive layers of samples (z and z + 1), for
@@ -285,9 +315,9 @@ struct SlabOutput {
 // Marches the cubes [begin, end) (in scan order) into `out`; see ExtractIsoSurfaceInCubes.
 void MarchCubes(const SampleLattice& lattice, const std::array<int, 3>* begin,
                 const std::array<int, 3>* end, const SampleFieldFn& field, double iso,
-                const EdgeCrossingFn& crossing, int bottom_z, int top_z, SlabOutput* out) {
+                const EdgeCrossingFn& crossing, const CubeCases& cases, int bottom_z, int top_z,
+                SlabOutput* out) {
   const int nx = lattice.dims[0], ny = lattice.dims[1], nz = lattice.dims[2];
-  const CubeCases& cases = Cases();
   LayerCaches& cache = out->cache;
   cache.Begin(nx, ny, nz);
   std::vector<double>& vertices = out->vertices;
@@ -365,8 +395,10 @@ Status SampleLattice::Validate() const {
 Result<TriMesh> ExtractIsoSurfaceInCubes(const SampleLattice& lattice,
                                          const std::vector<std::array<int, 3>>& cubes,
                                          const SampleFieldFn& field, double iso,
-                                         const EdgeCrossingFn& crossing, int num_threads) {
+                                         const EdgeCrossingFn& crossing, int num_threads,
+                                         IsoSurfaceMethod method) {
   MOCAP_RETURN_IF_ERROR(lattice.Validate());
+  const CubeCases& cases = Cases(method);
   if (num_threads < 1) {
     return InvalidArgument("ExtractIsoSurfaceInCubes: num_threads " + std::to_string(num_threads) +
                            " is not positive");
@@ -423,8 +455,8 @@ Result<TriMesh> ExtractIsoSurfaceInCubes(const SampleLattice& lattice,
   auto march = [&](int s) {
     const int bottom = num_slabs == 1 ? -1 : first[cut[s]][2];
     const int top = num_slabs == 1 ? -1 : first[cut[s + 1] - 1][2] + 1;
-    MarchCubes(lattice, first + cut[s], first + cut[s + 1], field, iso, crossing, bottom, top,
-               &slabs[s]);
+    MarchCubes(lattice, first + cut[s], first + cut[s + 1], field, iso, crossing, cases, bottom,
+               top, &slabs[s]);
   };
   if (num_slabs == 1) {
     march(0);
@@ -434,14 +466,10 @@ Result<TriMesh> ExtractIsoSurfaceInCubes(const SampleLattice& lattice,
     mesh.F = Eigen::Map<const Faces3>(only.faces.data(),
                                       static_cast<Eigen::Index>(only.faces.size() / 3), 3);
   } else {
-    try {
-      std::vector<std::thread> workers;
-      for (int s = 1; s < num_slabs; ++s) workers.emplace_back(march, s);
-      march(0);
-      for (std::thread& w : workers) w.join();
-    } catch (const std::system_error& e) {
-      return Internal(std::string("ExtractIsoSurfaceInCubes: cannot start threads: ") + e.what());
-    }
+    // On the OpenMP threads, which the callers' own parallel loops use too: threads of another
+    // pool would compete with OpenMP's, which spin a while after each loop.
+#pragma omp parallel for schedule(static, 1) num_threads(num_slabs)
+    for (int s = 0; s < num_slabs; ++s) march(s);
     // Renumber: the vertices of each slab in its order, except those on the plane it shares
     // with the slab below, which that slab made first; this is the order of one pass.
     size_t total_vertices = 0, total_faces = 0;
@@ -527,11 +555,53 @@ Status ScalarGrid::Validate() const {
 }
 
 TriMesh ExtractIsoSurface(const ScalarGrid& grid, double iso) {
-  return Extract(grid, iso, nullptr);
+  return ExtractIsoSurface(grid, iso, EdgeCrossingFn(), IsoSurfaceMethod::kTetrahedra);
 }
 
 TriMesh ExtractIsoSurface(const ScalarGrid& grid, double iso, const EdgeCrossingFn& crossing) {
-  return Extract(grid, iso, crossing ? &crossing : nullptr);
+  return ExtractIsoSurface(grid, iso, crossing, IsoSurfaceMethod::kTetrahedra);
+}
+
+TriMesh ExtractIsoSurface(const ScalarGrid& grid, double iso, const EdgeCrossingFn& crossing,
+                          IsoSurfaceMethod method) {
+  TriMesh mesh;
+  mesh.V.resize(0, 3);
+  mesh.F.resize(0, 3);
+  if (!grid.Validate().ok()) return mesh;
+  const int nx = grid.dims[0], ny = grid.dims[1], nz = grid.dims[2];
+  if (nx < 2 || ny < 2 || nz < 2) return mesh;
+  // The cubes whose corners are not all alike, with the grid's boundary samples outside, in scan
+  // order; then the sparse extraction over them, which gives every other cube nothing.
+  std::vector<uint8_t> inside(grid.values.size(), 0);
+  for (int k = 1; k + 1 < nz; ++k) {
+    for (int j = 1; j + 1 < ny; ++j) {
+      for (int i = 1; i + 1 < nx; ++i) {
+        const size_t s = grid.Index(i, j, k);
+        inside[s] = grid.values[s] < iso;
+      }
+    }
+  }
+  const size_t sx = 1, sy = static_cast<size_t>(nx), sz = static_cast<size_t>(nx) * ny;
+  const size_t corner_step[8] = {0, sx, sy, sx + sy, sz, sz + sx, sz + sy, sz + sx + sy};
+  std::vector<std::array<int, 3>> cubes;
+  for (int k = 0; k + 1 < nz; ++k) {
+    for (int j = 0; j + 1 < ny; ++j) {
+      for (int i = 0; i + 1 < nx; ++i) {
+        const size_t s0 = grid.Index(i, j, k);
+        int count = 0;
+        for (int c = 0; c < 8; ++c) count += inside[s0 + corner_step[c]];
+        if (count != 0 && count != 8) cubes.push_back({i, j, k});
+      }
+    }
+  }
+  SampleLattice lattice;
+  lattice.origin = grid.origin;
+  lattice.spacing = grid.spacing;
+  lattice.dims = grid.dims;
+  auto sparse = ExtractIsoSurfaceInCubes(
+      lattice, cubes, [&](int i, int j, int k) { return grid.at(i, j, k); }, iso, crossing, 1,
+      method);
+  return sparse.ok() ? std::move(*sparse) : mesh;
 }
 
 }  // namespace mocap

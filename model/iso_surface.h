@@ -1,11 +1,20 @@
 // Extraction of a closed, 2-manifold triangle mesh from a scalar field sampled on a regular grid.
 //
-// The method is marching tetrahedra on the Kuhn (Freudenthal) split of every grid cube into six
-// tetrahedra that share the cube's main diagonal. The split is the same in every cube, so the
-// tetrahedra of neighbouring cubes meet face to face, and the field's linear interpolant on them
-// is one piecewise-linear function whose zero set is a 2-manifold without ambiguous cases. A
-// surface vertex lies on each grid edge whose end values straddle the iso value and is shared by
-// every tetrahedron around that edge, so the mesh is watertight.
+// Two ways to triangulate the grid's cubes (IsoSurfaceMethod), both watertight and 2-manifold:
+// - Marching tetrahedra on the Kuhn (Freudenthal) split of every grid cube into six tetrahedra
+//   that share the cube's main diagonal. The split is the same in every cube, so the tetrahedra
+//   of neighbouring cubes meet face to face, and the field's linear interpolant on them is one
+//   piecewise-linear function whose zero set is a 2-manifold without ambiguous cases. Vertices
+//   lie on the cube's 12 edges, its face diagonals and its main diagonal.
+// - Marching cubes, vertices on the cube's 12 edges only, about a third of the triangles. Each
+//   face of a cube is cut by segments between its crossed edges; a face whose inside corners
+//   are diagonal ("ambiguous") cuts each inside corner off on its own, a rule that depends on
+//   the face alone, so the two cubes that share a face cut it alike. The segments form closed
+//   loops on the cube's surface, each a polygon fanned into triangles. Inside samples are
+//   therefore connected through the grid's edges only (6-neighbours): two inside samples that
+//   share only a face diagonal or a cube diagonal get separate surfaces.
+// A surface vertex lies on each grid edge whose end values straddle the iso value and is shared
+// by every cell around that edge, so the mesh is watertight.
 #pragma once
 
 #include <array>
@@ -16,6 +25,12 @@
 #include "model/status.h"
 
 namespace mocap {
+
+// How the grid's cubes are triangulated; see the top of this file.
+enum class IsoSurfaceMethod {
+  kTetrahedra,  // marching tetrahedra on the Kuhn split (the default)
+  kCubes,       // marching cubes, inside samples joined through grid edges only
+};
 
 // Scalar samples on a regular axis-aligned grid; values below the iso value are inside.
 //   Sample (i, j, k), 0 <= i < dims[0], 0 <= j < dims[1], 0 <= k < dims[2], sits at
@@ -57,6 +72,10 @@ TriMesh ExtractIsoSurface(const ScalarGrid& grid, double iso = 0.0);
 // instead of by linear interpolation.
 TriMesh ExtractIsoSurface(const ScalarGrid& grid, double iso, const EdgeCrossingFn& crossing);
 
+// Either of the above by `method` (an empty `crossing`: linear interpolation).
+TriMesh ExtractIsoSurface(const ScalarGrid& grid, double iso, const EdgeCrossingFn& crossing,
+                          IsoSurfaceMethod method);
+
 // The layout of a ScalarGrid without its values, for fields that are known only near the
 // surface: sample (i, j, k) sits at origin + spacing * (i, j, k).
 struct SampleLattice {
@@ -78,8 +97,8 @@ using SampleFieldFn = std::function<double(int i, int j, int k)>;
 // in ExtractIsoSurface, linear interpolation when empty. The cubes may come in any order and
 // more than once; cubes whose corners are all inside or all outside produce nothing. When
 // `cubes` holds every cube whose corners are not all alike, the result is exactly
-// ExtractIsoSurface's on the same field (the same vertices and faces in the same order), so
-// closed and 2-manifold; a mixed cube left out leaves a hole. With num_threads > 1 the layers of
+// ExtractIsoSurface's on the same field and method (the same vertices and faces in the same order),
+// so closed and 2-manifold; a mixed cube left out leaves a hole. With num_threads > 1 the layers of
 // cubes are split into up to that many slabs marched at the same time, and the result is the
 // same mesh; `field` and `crossing` must then be safe to call from several threads at once, and
 // are called once per slab for the samples and edges on the planes between slabs. Fails on a
@@ -88,6 +107,7 @@ Result<TriMesh> ExtractIsoSurfaceInCubes(const SampleLattice& lattice,
                                          const std::vector<std::array<int, 3>>& cubes,
                                          const SampleFieldFn& field, double iso = 0.0,
                                          const EdgeCrossingFn& crossing = EdgeCrossingFn(),
-                                         int num_threads = 1);
+                                         int num_threads = 1,
+                                         IsoSurfaceMethod method = IsoSurfaceMethod::kTetrahedra);
 
 }  // namespace mocap

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <functional>
 #include <random>
 #include <set>
@@ -33,6 +34,20 @@ double TorusField(const Vec3& p, double major, double minor) {
   return std::hypot(q, p.z()) - minor;
 }
 
+// The extraction tests run for both triangulations.
+class IsoSurfaceTest : public ::testing::TestWithParam<IsoSurfaceMethod> {
+ protected:
+  TriMesh Extract(const ScalarGrid& g, double iso = 0.0,
+                  const EdgeCrossingFn& crossing = EdgeCrossingFn()) const {
+    return ExtractIsoSurface(g, iso, crossing, GetParam());
+  }
+  Result<TriMesh> Sparse(const SampleLattice& l, const std::vector<std::array<int, 3>>& cubes,
+                         const SampleFieldFn& field, double iso = 0.0,
+                         const EdgeCrossingFn& crossing = EdgeCrossingFn(), int threads = 1) const {
+    return ExtractIsoSurfaceInCubes(l, cubes, field, iso, crossing, threads, GetParam());
+  }
+};
+
 TEST(ScalarGrid, LayoutIsXFastest) {
   ScalarGrid g = ScalarGrid::Filled(Vec3(1, 2, 3), 0.5, {4, 3, 2}, 0.0);
   ASSERT_TRUE(g.Validate().ok());
@@ -46,10 +61,10 @@ TEST(ScalarGrid, LayoutIsXFastest) {
   EXPECT_FALSE(g.Validate().ok());
 }
 
-TEST(ExtractIsoSurface, SphereIsClosedManifoldGenusZeroOutwardAndAccurate) {
+TEST_P(IsoSurfaceTest, SphereIsClosedManifoldGenusZeroOutwardAndAccurate) {
   const double r = 0.5, h = 0.01;
   const ScalarGrid g = SampleCube([&](const Vec3& p) { return SphereField(p, r); }, 0.6, h);
-  const TriMesh m = ExtractIsoSurface(g);
+  const TriMesh m = Extract(g);
   ASSERT_GT(m.num_faces(), 1000);
   EXPECT_TRUE(IsClosed(m));
   EXPECT_TRUE(IsTwoManifold(m));
@@ -73,11 +88,11 @@ TEST(ExtractIsoSurface, SphereIsClosedManifoldGenusZeroOutwardAndAccurate) {
   }
 }
 
-TEST(ExtractIsoSurface, TorusHasEulerCharacteristicZeroAndItsVolume) {
+TEST_P(IsoSurfaceTest, TorusHasEulerCharacteristicZeroAndItsVolume) {
   const double major = 0.4, minor = 0.15, h = 0.008;
   const ScalarGrid g =
       SampleCube([&](const Vec3& p) { return TorusField(p, major, minor); }, 0.6, h);
-  const TriMesh m = ExtractIsoSurface(g);
+  const TriMesh m = Extract(g);
   EXPECT_TRUE(IsClosed(m));
   EXPECT_TRUE(IsTwoManifold(m));
   EXPECT_EQ(EulerCharacteristic(m), 0);
@@ -88,7 +103,7 @@ TEST(ExtractIsoSurface, TorusHasEulerCharacteristicZeroAndItsVolume) {
   EXPECT_NEAR(SignedVolume(m), analytic, 0.01 * analytic);
 }
 
-TEST(ExtractIsoSurface, ValuesExactlyAtTheIsoValueStayManifold) {
+TEST_P(IsoSurfaceTest, ValuesExactlyAtTheIsoValueStayManifold) {
   // An integer-valued field (an octahedron |x|+|y|+|z| <= 5 in cells) puts many samples exactly
   // on the iso value, the case that breaks marching schemes which do not classify them.
   const int n = 15;
@@ -99,7 +114,7 @@ TEST(ExtractIsoSurface, ValuesExactlyAtTheIsoValueStayManifold) {
         g.at(i, j, k) = std::abs(i - 7) + std::abs(j - 7) + std::abs(k - 7) - 5;
     }
   }
-  const TriMesh m = ExtractIsoSurface(g);
+  const TriMesh m = Extract(g);
   EXPECT_TRUE(IsClosed(m));
   EXPECT_TRUE(IsTwoManifold(m));
   EXPECT_EQ(EulerCharacteristic(m), 2);
@@ -107,39 +122,39 @@ TEST(ExtractIsoSurface, ValuesExactlyAtTheIsoValueStayManifold) {
   EXPECT_FALSE(DoesSelfIntersect(m));
 }
 
-TEST(ExtractIsoSurface, InsideReachingTheGridBoundaryIsClosedOff) {
+TEST_P(IsoSurfaceTest, InsideReachingTheGridBoundaryIsClosedOff) {
   // Inside everywhere: the boundary samples count as outside, giving a closed box.
   const ScalarGrid g = ScalarGrid::Filled(Vec3::Zero(), 0.1, {6, 5, 4}, -1.0);
-  const TriMesh m = ExtractIsoSurface(g);
+  const TriMesh m = Extract(g);
   EXPECT_TRUE(IsClosed(m));
   EXPECT_TRUE(IsTwoManifold(m));
   EXPECT_EQ(EulerCharacteristic(m), 2);
   EXPECT_TRUE(IsOutwardOriented(m));
 }
 
-TEST(ExtractIsoSurface, NothingInsideGivesAnEmptyMeshAndSeparateBlobsSeparateComponents) {
+TEST_P(IsoSurfaceTest, NothingInsideGivesAnEmptyMeshAndSeparateBlobsSeparateComponents) {
   const ScalarGrid empty = ScalarGrid::Filled(Vec3::Zero(), 0.1, {5, 5, 5}, 1.0);
-  EXPECT_EQ(ExtractIsoSurface(empty).num_faces(), 0);
+  EXPECT_EQ(Extract(empty).num_faces(), 0);
   const ScalarGrid two = SampleCube(
       [](const Vec3& p) {
         return std::min(SphereField(p - Vec3(0.25, 0, 0), 0.2),
                         SphereField(p + Vec3(0.25, 0, 0), 0.2));
       },
       0.5, 0.02);
-  const TriMesh m = ExtractIsoSurface(two);
+  const TriMesh m = Extract(two);
   EXPECT_EQ(CountConnectedComponents(m), 2);
   EXPECT_EQ(EulerCharacteristic(m), 4);
   EXPECT_TRUE(IsOutwardOriented(m));
 }
 
-TEST(ExtractIsoSurface, IsoValueSelectsTheLevelSet) {
+TEST_P(IsoSurfaceTest, IsoValueSelectsTheLevelSet) {
   const ScalarGrid g = SampleCube([](const Vec3& p) { return p.norm(); }, 0.6, 0.02);
-  const TriMesh m = ExtractIsoSurface(g, 0.3);
+  const TriMesh m = Extract(g, 0.3);
   ASSERT_GT(m.num_vertices(), 0);
   for (int v = 0; v < m.num_vertices(); ++v) ASSERT_NEAR(Vec3(m.V.row(v)).norm(), 0.3, 2e-3);
 }
 
-TEST(ExtractIsoSurface, CrossingCallbackPlacesVertices) {
+TEST_P(IsoSurfaceTest, CrossingCallbackPlacesVertices) {
   // A coarse grid where linear interpolation is visibly off, and a callback that solves for the
   // exact intersection of each edge with the sphere: every vertex must then be on the sphere to
   // rounding error, while the linear placement is off by up to ~h^2 / (8 r) = 3e-3.
@@ -156,8 +171,8 @@ TEST(ExtractIsoSurface, CrossingCallbackPlacesVertices) {
     const double t0 = (-qb - disc) / (2 * qa), t1 = (-qb + disc) / (2 * qa);
     return (t0 >= 0 && t0 <= 1) ? t0 : t1;
   };
-  const TriMesh exact_mesh = ExtractIsoSurface(g, 0.0, exact);
-  const TriMesh linear_mesh = ExtractIsoSurface(g, 0.0);
+  const TriMesh exact_mesh = Extract(g, 0.0, exact);
+  const TriMesh linear_mesh = Extract(g, 0.0);
   ASSERT_EQ(exact_mesh.num_vertices(), linear_mesh.num_vertices());
   EXPECT_EQ(calls, exact_mesh.num_vertices());  // once per crossed edge
   double worst_exact = 0, worst_linear = 0;
@@ -205,8 +220,8 @@ std::vector<std::array<int, 3>> MixedCubes(const ScalarGrid& g, double iso) {
 // The sparse extraction against the dense one on the same field: only the mixed cubes, given
 // shuffled and partly twice, must give the dense mesh exactly (the same vertex coordinates and
 // faces in the same order, so the same topology), evaluating the field once per distinct corner.
-void ExpectSparseEqualsDense(const ScalarGrid& g, double iso) {
-  const TriMesh dense = ExtractIsoSurface(g, iso);
+void ExpectSparseEqualsDense(const ScalarGrid& g, double iso, IsoSurfaceMethod method) {
+  const TriMesh dense = ExtractIsoSurface(g, iso, {}, method);
   std::vector<std::array<int, 3>> cubes = MixedCubes(g, iso);
   ASSERT_FALSE(cubes.empty());
   std::set<std::array<int, 3>> corners;
@@ -225,7 +240,7 @@ void ExpectSparseEqualsDense(const ScalarGrid& g, double iso) {
     asked.insert({i, j, k});
     return g.at(i, j, k);
   };
-  auto sparse = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, field, iso);
+  auto sparse = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, field, iso, {}, 1, method);
   ASSERT_TRUE(sparse.ok()) << sparse.status().ToString();
   EXPECT_EQ(sparse->num_vertices(), dense.num_vertices());
   EXPECT_EQ(sparse->num_faces(), dense.num_faces());
@@ -239,28 +254,30 @@ void ExpectSparseEqualsDense(const ScalarGrid& g, double iso) {
   // number of slabs (the field is read-only here, so safe to share).
   const SampleFieldFn shared = [&](int i, int j, int k) { return g.at(i, j, k); };
   for (int threads : {2, 3, 7}) {
-    auto parallel = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, shared, iso, {}, threads);
+    auto parallel = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, shared, iso, {}, threads, method);
     ASSERT_TRUE(parallel.ok()) << parallel.status().ToString();
     EXPECT_TRUE(parallel->F == dense.F) << threads << " threads";
     EXPECT_TRUE(parallel->V == dense.V) << threads << " threads";
   }
 }
 
-TEST(ExtractIsoSurfaceInCubes, MixedCubesGiveExactlyTheDenseMesh) {
+TEST_P(IsoSurfaceTest, InCubesMixedCubesGiveExactlyTheDenseMesh) {
   // A sphere, a torus (genus one), two separate blobs and the integer octahedron whose samples
   // lie exactly on the iso value, each through the sparse and the dense extraction.
+  const IsoSurfaceMethod method = GetParam();
   ExpectSparseEqualsDense(SampleCube([](const Vec3& p) { return SphereField(p, 0.5); }, 0.6, 0.02),
-                          0.0);
+                          0.0, method);
   ExpectSparseEqualsDense(
-      SampleCube([](const Vec3& p) { return TorusField(p, 0.4, 0.15); }, 0.6, 0.015), 0.0);
+      SampleCube([](const Vec3& p) { return TorusField(p, 0.4, 0.15); }, 0.6, 0.015), 0.0, method);
   ExpectSparseEqualsDense(SampleCube(
                               [](const Vec3& p) {
                                 return std::min(SphereField(p - Vec3(0.25, 0, 0), 0.2),
                                                 SphereField(p + Vec3(0.25, 0, 0), 0.2));
                               },
                               0.5, 0.02),
-                          0.0);
-  ExpectSparseEqualsDense(SampleCube([](const Vec3& p) { return p.norm(); }, 0.6, 0.02), 0.3);
+                          0.0, method);
+  ExpectSparseEqualsDense(SampleCube([](const Vec3& p) { return p.norm(); }, 0.6, 0.02), 0.3,
+                          method);
   const int n = 15;
   ScalarGrid octa = ScalarGrid::Filled(Vec3(0.1, -0.2, 0.3), 0.5, {n, n, n}, 0.0);
   for (int k = 0; k < n; ++k) {
@@ -270,12 +287,12 @@ TEST(ExtractIsoSurfaceInCubes, MixedCubesGiveExactlyTheDenseMesh) {
       }
     }
   }
-  ExpectSparseEqualsDense(octa, 0.0);
+  ExpectSparseEqualsDense(octa, 0.0, method);
   // Inside reaching the lattice's boundary: closed off there as in the dense extraction.
-  ExpectSparseEqualsDense(ScalarGrid::Filled(Vec3::Zero(), 0.1, {6, 5, 4}, -1.0), 0.0);
+  ExpectSparseEqualsDense(ScalarGrid::Filled(Vec3::Zero(), 0.1, {6, 5, 4}, -1.0), 0.0, method);
 }
 
-TEST(ExtractIsoSurfaceInCubes, CrossingCallbackAndMissingCubes) {
+TEST_P(IsoSurfaceTest, InCubesCrossingCallbackAndMissingCubes) {
   const double r = 0.473;
   const ScalarGrid g = SampleCube([&](const Vec3& p) { return p.squaredNorm() - r * r; }, 0.7, 0.1);
   const SampleFieldFn field = [&](int i, int j, int k) { return g.at(i, j, k); };
@@ -290,8 +307,8 @@ TEST(ExtractIsoSurfaceInCubes, CrossingCallbackAndMissingCubes) {
     return 0.5;
   };
   std::vector<std::array<int, 3>> cubes = MixedCubes(g, 0.0);
-  const TriMesh dense = ExtractIsoSurface(g, 0.0, mid_dense);
-  auto sparse = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, field, 0.0, mid_sparse);
+  const TriMesh dense = Extract(g, 0.0, mid_dense);
+  auto sparse = Sparse(LatticeOf(g), cubes, field, 0.0, mid_sparse);
   ASSERT_TRUE(sparse.ok());
   EXPECT_TRUE(sparse->V == dense.V);
   EXPECT_TRUE(sparse->F == dense.F);
@@ -304,18 +321,18 @@ TEST(ExtractIsoSurfaceInCubes, CrossingCallbackAndMissingCubes) {
       for (int i = 0; i + 1 < g.dims[0]; ++i) all.push_back({i, j, k});
     }
   }
-  auto everything = ExtractIsoSurfaceInCubes(LatticeOf(g), all, field);
+  auto everything = Sparse(LatticeOf(g), all, field);
   ASSERT_TRUE(everything.ok());
-  EXPECT_TRUE(everything->F == ExtractIsoSurface(g).F);
+  EXPECT_TRUE(everything->F == Extract(g).F);
   // A mixed cube left out leaves a hole: the surface is no longer closed.
   cubes.erase(cubes.begin() + static_cast<long>(cubes.size() / 2));
-  auto holed = ExtractIsoSurfaceInCubes(LatticeOf(g), cubes, field);
+  auto holed = Sparse(LatticeOf(g), cubes, field);
   ASSERT_TRUE(holed.ok());
   EXPECT_LT(holed->num_faces(), dense.num_faces());
   EXPECT_FALSE(IsClosed(*holed));
   // Nothing listed: an empty mesh, and the field is never asked.
   int calls = 0;
-  auto none = ExtractIsoSurfaceInCubes(LatticeOf(g), {}, [&](int, int, int) {
+  auto none = Sparse(LatticeOf(g), {}, [&](int, int, int) {
     ++calls;
     return -1.0;
   });
@@ -324,22 +341,139 @@ TEST(ExtractIsoSurfaceInCubes, CrossingCallbackAndMissingCubes) {
   EXPECT_EQ(calls, 0);
 }
 
-TEST(ExtractIsoSurfaceInCubes, RejectsCubesOutsideTheLatticeAndBadLattices) {
+TEST_P(IsoSurfaceTest, InCubesRejectsCubesOutsideTheLatticeAndBadLattices) {
   SampleLattice l;
   l.dims = {4, 4, 4};
   const SampleFieldFn field = [](int, int, int) { return -1.0; };
-  EXPECT_TRUE(ExtractIsoSurfaceInCubes(l, {{2, 2, 2}}, field).ok());
+  EXPECT_TRUE(Sparse(l, {{2, 2, 2}}, field).ok());
   for (const std::array<int, 3>& bad : {std::array<int, 3>{3, 0, 0}, {0, -1, 0}, {0, 0, 3}}) {
-    auto r = ExtractIsoSurfaceInCubes(l, {{0, 0, 0}, bad}, field);
+    auto r = Sparse(l, {{0, 0, 0}, bad}, field);
     ASSERT_FALSE(r.ok());
     EXPECT_NE(r.status().message().find("cube 1"), std::string::npos) << r.status().ToString();
   }
   l.spacing = 0;
-  EXPECT_FALSE(ExtractIsoSurfaceInCubes(l, {{0, 0, 0}}, field).ok());
+  EXPECT_FALSE(Sparse(l, {{0, 0, 0}}, field).ok());
   l.spacing = 1;
-  EXPECT_FALSE(ExtractIsoSurfaceInCubes(l, {{0, 0, 0}}, SampleFieldFn()).ok());
-  EXPECT_FALSE(ExtractIsoSurfaceInCubes(l, {{0, 0, 0}}, field, 0.0, {}, 0).ok());
+  EXPECT_FALSE(Sparse(l, {{0, 0, 0}}, SampleFieldFn()).ok());
+  EXPECT_FALSE(Sparse(l, {{0, 0, 0}}, field, 0.0, {}, 0).ok());
 }
+
+// Labels of the 6-connected components of the inside samples (value < iso, boundary samples
+// outside), -1 outside.
+std::vector<int> EdgeConnectedLabels(const ScalarGrid& g, double iso) {
+  std::vector<int> label(g.values.size(), -1);
+  auto inside = [&](int i, int j, int k) {
+    return i > 0 && j > 0 && k > 0 && i + 1 < g.dims[0] && j + 1 < g.dims[1] && k + 1 < g.dims[2] &&
+           g.at(i, j, k) < iso;
+  };
+  int next = 0;
+  for (int k = 0; k < g.dims[2]; ++k) {
+    for (int j = 0; j < g.dims[1]; ++j) {
+      for (int i = 0; i < g.dims[0]; ++i) {
+        if (!inside(i, j, k) || label[g.Index(i, j, k)] >= 0) continue;
+        std::vector<std::array<int, 3>> stack = {{i, j, k}};
+        label[g.Index(i, j, k)] = next;
+        while (!stack.empty()) {
+          const auto q = stack.back();
+          stack.pop_back();
+          for (int d = 0; d < 6; ++d) {
+            std::array<int, 3> n = q;
+            n[d / 2] += d % 2 == 0 ? 1 : -1;
+            if (!inside(n[0], n[1], n[2]) || label[g.Index(n[0], n[1], n[2])] >= 0) continue;
+            label[g.Index(n[0], n[1], n[2])] = next;
+            stack.push_back(n);
+          }
+        }
+        ++next;
+      }
+    }
+  }
+  return label;
+}
+
+TEST(MarchingCubes, EveryCubeCaseIsClosedManifoldAndFacesOutwards) {
+  // Each of the 254 mixed configurations of one cube, with its corners at random distances from
+  // the iso value: one closed, outward, non-intersecting surface per group of inside corners
+  // joined by the cube's edges.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> depth(0.05, 1.0);
+  for (int mask = 1; mask < 255; ++mask) {
+    ScalarGrid g = ScalarGrid::Filled(Vec3::Zero(), 1.0, {4, 4, 4}, 1.0);
+    for (int c = 0; c < 8; ++c) {
+      g.at(1 + (c & 1), 1 + ((c >> 1) & 1), 1 + (c >> 2)) = ((mask >> c) & 1 ? -1 : 1) * depth(rng);
+    }
+    const TriMesh m = ExtractIsoSurface(g, 0.0, {}, IsoSurfaceMethod::kCubes);
+    ASSERT_TRUE(IsClosed(m)) << "mask " << mask;
+    ASSERT_TRUE(IsTwoManifold(m)) << "mask " << mask;
+    ASSERT_TRUE(IsOutwardOriented(m)) << "mask " << mask;
+    ASSERT_FALSE(DoesSelfIntersect(m)) << "mask " << mask;
+    const std::vector<int> labels = EdgeConnectedLabels(g, 0.0);
+    ASSERT_EQ(CountConnectedComponents(m), *std::max_element(labels.begin(), labels.end()) + 1)
+        << "mask " << mask;
+  }
+}
+
+TEST(MarchingCubes, InsideSamplesJoinThroughGridEdgesOnly) {
+  // Random fields: closed, 2-manifold surfaces, and every surface bounds the samples of one
+  // 6-connected group (each vertex's inside end carries the same label over a surface).
+  for (unsigned seed = 1; seed <= 20; ++seed) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    ScalarGrid g = ScalarGrid::Filled(Vec3(0.5, -1, 2), 0.1, {9, 8, 10}, 0.0);
+    for (double& v : g.values) v = u(rng) + 0.1 * static_cast<double>(seed % 3);
+    const TriMesh m = ExtractIsoSurface(g, 0.0, {}, IsoSurfaceMethod::kCubes);
+    ASSERT_GT(m.num_faces(), 100) << "seed " << seed;
+    EXPECT_TRUE(IsClosed(m)) << "seed " << seed;
+    EXPECT_TRUE(IsTwoManifold(m)) << "seed " << seed;
+    EXPECT_FALSE(DoesSelfIntersect(m)) << "seed " << seed;
+    EXPECT_FALSE(DoesSelfIntersect(ExtractIsoSurface(g))) << "seed " << seed;
+    const std::vector<int> labels = EdgeConnectedLabels(g, 0.0);
+    // The inside sample nearest each vertex: the vertex lies on a grid edge, and its inside end
+    // is one of the edge's two samples.
+    std::vector<int> vertex_label(m.num_vertices(), -1);
+    for (int v = 0; v < m.num_vertices(); ++v) {
+      Vec3 x = (Vec3(m.V.row(v)) - g.origin) / g.spacing;
+      for (int a = 0; a < 3; ++a) {
+        if (std::abs(x[a] - std::round(x[a])) < 1e-6) x[a] = std::round(x[a]);
+      }
+      const Eigen::Vector3d lo = x.array().floor(), hi = x.array().ceil();
+      for (const Eigen::Vector3d& c : {lo, hi}) {
+        const int l = labels[g.Index(static_cast<int>(c.x()), static_cast<int>(c.y()),
+                                     static_cast<int>(c.z()))];
+        if (l >= 0) vertex_label[v] = l;
+      }
+      ASSERT_GE(vertex_label[v], 0) << "vertex " << v << " has no inside end";
+    }
+    for (int f = 0; f < m.num_faces(); ++f) {
+      ASSERT_EQ(vertex_label[m.F(f, 0)], vertex_label[m.F(f, 1)]) << "seed " << seed;
+      ASSERT_EQ(vertex_label[m.F(f, 0)], vertex_label[m.F(f, 2)]) << "seed " << seed;
+    }
+  }
+  // Two inside samples that share a face diagonal: two surfaces by marching cubes, one by
+  // marching tetrahedra, whose Kuhn split has that diagonal as an edge.
+  ScalarGrid pair = ScalarGrid::Filled(Vec3::Zero(), 1.0, {7, 7, 7}, 1.0);
+  pair.at(3, 3, 3) = pair.at(4, 4, 3) = -1.0;
+  EXPECT_EQ(CountConnectedComponents(ExtractIsoSurface(pair, 0.0, {}, IsoSurfaceMethod::kCubes)),
+            2);
+  EXPECT_EQ(CountConnectedComponents(ExtractIsoSurface(pair)), 1);
+}
+
+TEST(MarchingCubes, ASphereTakesUnderHalfTheTrianglesOfTetrahedra) {
+  const ScalarGrid g = SampleCube([](const Vec3& p) { return SphereField(p, 0.5); }, 0.6, 0.01);
+  const TriMesh cubes = ExtractIsoSurface(g, 0.0, {}, IsoSurfaceMethod::kCubes);
+  const TriMesh tetrahedra = ExtractIsoSurface(g);
+  EXPECT_LT(cubes.num_faces(), tetrahedra.num_faces() / 2);
+  EXPECT_LT(cubes.num_vertices(), tetrahedra.num_vertices() / 2);
+  std::printf("sphere at 1 cm: %d faces by cubes, %d by tetrahedra\n", cubes.num_faces(),
+              tetrahedra.num_faces());
+}
+
+INSTANTIATE_TEST_SUITE_P(Methods, IsoSurfaceTest,
+                         ::testing::Values(IsoSurfaceMethod::kTetrahedra, IsoSurfaceMethod::kCubes),
+                         [](const ::testing::TestParamInfo<IsoSurfaceMethod>& info) {
+                           return info.param == IsoSurfaceMethod::kTetrahedra ? "Tetrahedra"
+                                                                              : "Cubes";
+                         });
 
 }  // namespace
 }  // namespace mocap
