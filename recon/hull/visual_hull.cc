@@ -765,11 +765,10 @@ struct Run {
 };
 
 // The connected components of the inside samples (value < 0) of `grid`, whose boundary samples
-// are outside: the 14 neighbours along the edges of the Kuhn tetrahedra of marching tetrahedra
-// (offsets with every coordinate in {0, 1}, and their negatives), so that each component is
-// exactly one surface of ExtractIsoSurface. The samples are grouped into runs along x, and runs
-// of neighbouring rows joined by union-find: sample i of row (j, k) touches samples i and i + 1
-// of rows (j + 1, k), (j, k + 1) and (j + 1, k + 1). `runs` gets the runs in scan order and
+// are outside: the 6 neighbours along the lattice's edges, the connectivity of marching cubes
+// (model/iso_surface.h), so that each component has surfaces of its own. The samples are grouped
+// into runs along x, and runs of neighbouring rows joined by union-find: sample i of row (j, k)
+// touches sample i of rows (j + 1, k) and (j, k + 1). `runs` gets the runs in scan order and
 // `run_component` each run's component, numbered from 0 in order of the components' first run;
 // returns the components' sample counts.
 std::vector<int64_t> LabelComponents(const HullGrid& grid, std::vector<Run>* runs,
@@ -815,19 +814,18 @@ std::vector<int64_t> LabelComponents(const HullGrid& grid, std::vector<Run>* run
   for (int k = 0; k < nz; ++k) {
     for (int j = 0; j < ny; ++j) {
       const int r = j + ny * k;
-      const int next[3][2] = {{j + 1, k}, {j, k + 1}, {j + 1, k + 1}};
+      const int next[2][2] = {{j + 1, k}, {j, k + 1}};
       for (const auto& nb : next) {
         if (nb[0] >= ny || nb[1] >= nz) continue;
         const int r2 = nb[0] + ny * nb[1];
-        // Two sorted lists of disjoint runs: A touches B when B starts at most one past A's end
-        // and ends at or after A's start.
+        // Two sorted lists of disjoint runs: A touches B when they overlap.
         int a = row_start[r], b = row_start[r2];
         while (a < row_start[r + 1] && b < row_start[r2 + 1]) {
           const Run& ra = (*runs)[a];
           const Run& rb = (*runs)[b];
-          if (rb.i0 <= ra.i1 + 1 && rb.i1 >= ra.i0) join(a, b);
-          // Advance the run that ends first (A counts as ending one later).
-          if (ra.i1 + 1 < rb.i1) {
+          if (rb.i0 <= ra.i1 && rb.i1 >= ra.i0) join(a, b);
+          // Advance the run that ends first.
+          if (ra.i1 < rb.i1) {
             ++a;
           } else {
             ++b;
@@ -1214,7 +1212,7 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
 
   // The surface: the cubes of the grid whose corners are not all alike, in scan order; the field
   // at their corners where the carving did not compute it (points decided with a whole block),
-  // in parallel; then marching tetrahedra in those cubes only.
+  // in parallel; then marching cubes in those cubes only.
   t = Clock::now();
   const int gx = grid.dims[0], gy = grid.dims[1], gz = grid.dims[2];
   std::vector<std::vector<std::array<int, 3>>> layer_cubes(gz - 1);
@@ -1319,7 +1317,8 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
   // (one, when called inside a parallel region).
   MOCAP_ASSIGN_OR_RETURN(TriMesh mesh,
                          ExtractIsoSurfaceInCubes(sample_lattice, cubes, field, 0.0, {},
-                                                  omp_in_parallel() ? 1 : omp_get_max_threads()));
+                                                  omp_in_parallel() ? 1 : omp_get_max_threads(),
+                                                  IsoSurfaceMethod::kCubes));
   result.timings.extract = Seconds(t);
 
   // Optional remeshing: the fast edge collapse first, then hole filling should the surface have

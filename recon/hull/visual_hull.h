@@ -21,15 +21,15 @@
 // certainly see it, and split into 8 otherwise. Only blocks that the surface passes through reach
 // the finest level, so the work grows with the hull's surface.
 //
-// Components: the occupied lattice points are grouped into connected components (the 14
-// neighbours that share an edge of the Kuhn tetrahedra below, so that a component is exactly one
-// closed surface). Per component, a view agrees with it when most of its points are seen by the
-// view and lie on the view's foreground. Only the components that the most views agree on are
-// kept (a bystander or a ghost at the edge of the volume is seen by fewer cameras than the subject
-// at its centre), and of those the ones with at least min_component_volume_fraction of the
-// largest one's volume.
+// Components: the occupied lattice points are grouped into connected components (the 6
+// neighbours along the lattice's edges, the connectivity of the marching cubes below, so that
+// each component has closed surfaces of its own). Per component, a view agrees with it when most of
+// its points are seen by the view and lie on the view's foreground. Only the components that the
+// most views agree on are kept (a bystander or a ghost at the edge of the volume is seen by fewer
+// cameras than the subject at its centre), and of those the ones with at least
+// min_component_volume_fraction of the largest one's volume.
 //
-// Surface: marching tetrahedra (model/iso_surface.h) in the lattice's cubes that the surface
+// Surface: marching cubes (model/iso_surface.h) in the lattice's cubes that the surface
 // passes through only (ExtractIsoSurfaceInCubes), vertices placed where the silhouette field
 // crosses zero; the field is evaluated at those cubes' corners and nowhere else in the box. The
 // field at a point is the (tolerance + 1)-th largest, over the views that see it, of the mask's
@@ -54,7 +54,7 @@
 namespace mocap {
 
 struct HullSurfaceOptions {
-  // Target edge length of the remeshed surface (m); default 0: the marching-tetrahedra surface as
+  // Target edge length of the remeshed surface (m); default 0: the marching-cubes surface as
   // it is (no collapse, no remeshing). 0.01 gives an even 1 cm surface at about a second a frame.
   double target_edge_length = 0;
   int remesh_iterations = 3;  // isotropic remeshing iterations, >= 1 when remeshing; default 3
@@ -104,7 +104,7 @@ struct HullTimings {
   double distance_transforms = 0;  // per-view distance transforms and summed-area tables
   double carve = 0;                // hierarchical carving
   double grid = 0;                 // the occupancy of the lattice points around the hull
-  // The cubes that the surface passes through, the field at their corners, marching tetrahedra.
+  // The cubes that the surface passes through, the field at their corners, marching cubes.
   double extract = 0;
   double components = 0;  // connected components of the lattice and their agreement
   double cleanup = 0;     // hole filling after remeshing

@@ -217,7 +217,7 @@ void RunVisualHull(benchmark::State& state, const VisualHullOptions& o) {
 }
 
 // Arg: 1 = the surface remeshed to 1 cm edges (collapse + isotropic remeshing), 0 = the
-// marching-tetrahedra surface as extracted (the default).
+// marching-cubes surface as extracted (the default).
 void BM_VisualHull(benchmark::State& state) {
   VisualHullOptions o = BenchmarkOptions();
   o.surface.target_edge_length = state.range(0) == 0 ? 0.0 : 0.01;
