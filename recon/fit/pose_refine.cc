@@ -1012,43 +1012,14 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
   if (!data.views.empty() && options.silhouette_weight > 0) {
     const int nv = posed.num_vertices();
     const int num_views = static_cast<int>(data.views.size());
-    // Contour vertices of every view, then one batch of rays from the cameras to them: those
-    // that no other part of the body hides.
-    struct Contour {
-      int view, vertex;
-    };
-    std::vector<Contour> contour;
-    for (int c = 0; c < num_views; ++c) {
-      const PreparedData::View& view = data.views[c];
-      for (int v = 0; v < nv; ++v) {
-        const Vec3 p = posed.V.row(v).transpose();
-        const Vec3 d = p - view.centre;
-        const double dist = d.norm();
-        if (!(dist > kVisibilityMargin) || N.row(v).squaredNorm() == 0) continue;
-        if (std::abs(N.row(v).dot(d) / dist) < options.contour_cosine &&
-            view.camera->CamFromWorld(p).z() > Camera::kMinDepth) {
-          contour.push_back({c, v});
-        }
-      }
-    }
-    std::vector<Ray> rays(contour.size());
-    for (size_t k = 0; k < contour.size(); ++k) {
-      const Vec3& centre = data.views[contour[k].view].centre;
-      const Vec3 d = posed.V.row(contour[k].vertex).transpose() - centre;
-      const double dist = d.norm();
-      rays[k].origin = centre.cast<float>();
-      rays[k].direction = (d / dist).cast<float>();
-      rays[k].tnear = 0.0f;
-      rays[k].tfar = static_cast<float>(dist - kVisibilityMargin);
-    }
-    std::vector<char> hidden;
-    OccludedAll(*posed_caster, rays, threads, &hidden);
-
-    // Per view, a grid of the visible contour vertices' pixels, cells as large as max_d at the
-    // nearest depth.
+    // Per view, a grid of the contour vertices' pixels, cells as large as max_d at the nearest
+    // depth. Whether a vertex is visible (no other part of the body hides it from the camera)
+    // is asked only of the vertices that are the nearest to some boundary pixel (below).
     struct Grid {
-      std::vector<int> vertex;             // visible contour vertices
+      std::vector<int> vertex;             // contour vertices projecting into the image
       std::vector<Eigen::Vector2d> pixel;  // their projections
+      std::vector<double> distance;        // from the camera centre (m)
+      std::vector<uint8_t> state;          // kUnknown, kVisible or kHidden
       std::vector<int> start, order;       // cell c holds order[start[c] .. start[c + 1])
       double cell = 1;
       int gw = 0, gh = 0;
@@ -1057,23 +1028,29 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
         *cy = std::clamp(static_cast<int>(std::floor((px.y() + 0.5) / cell)), 0, gh - 1);
       }
     };
+    constexpr uint8_t kUnknown = 0, kVisible = 1, kHidden = 2;
     std::vector<Grid> grids(num_views);
     std::vector<double> min_depth(num_views, std::numeric_limits<double>::infinity());
-    for (size_t k = 0; k < contour.size(); ++k) {
-      if (hidden[k]) continue;
-      const Camera& cam = *data.views[contour[k].view].camera;
-      const Vec3 p = posed.V.row(contour[k].vertex).transpose();
-      Eigen::Vector2d px;
-      if (!cam.Project(p, &px) || !cam.InImage(px)) continue;
-      Grid& g = grids[contour[k].view];
-      g.vertex.push_back(contour[k].vertex);
-      g.pixel.push_back(px);
-      min_depth[contour[k].view] = std::min(min_depth[contour[k].view], cam.CamFromWorld(p).z());
-    }
     for (int c = 0; c < num_views; ++c) {
+      const PreparedData::View& view = data.views[c];
+      const Camera& cam = *view.camera;
       Grid& g = grids[c];
+      for (int v = 0; v < nv; ++v) {
+        const Vec3 p = posed.V.row(v).transpose();
+        const Vec3 d = p - view.centre;
+        const double dist = d.norm();
+        if (!(dist > kVisibilityMargin) || N.row(v).squaredNorm() == 0) continue;
+        if (!(std::abs(N.row(v).dot(d) / dist) < options.contour_cosine)) continue;
+        const double depth = cam.CamFromWorld(p).z();
+        Eigen::Vector2d px;
+        if (!(depth > Camera::kMinDepth) || !cam.Project(p, &px) || !cam.InImage(px)) continue;
+        g.vertex.push_back(v);
+        g.pixel.push_back(px);
+        g.distance.push_back(dist);
+        min_depth[c] = std::min(min_depth[c], depth);
+      }
+      g.state.assign(g.vertex.size(), kUnknown);
       if (g.vertex.empty()) continue;
-      const Camera& cam = *data.views[c].camera;
       const double f = std::max(cam.K(0, 0), cam.K(1, 1));
       g.cell = std::clamp(f * max_d / min_depth[c], 4.0, 256.0);
       g.gw = static_cast<int>(std::ceil((cam.width + 1) / g.cell)) + 1;
@@ -1094,7 +1071,12 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       }
     }
 
-    // Every boundary pixel of every view: the nearest contour vertex in its view's grid.
+    // Every boundary pixel of every view: the nearest visible contour vertex in the cells
+    // around it. In rounds: each open pixel takes its kAsk nearest vertices not known to be
+    // hidden; those of them up to the first known to be visible whose visibility is not known
+    // yet are tested in one batch of rays from the cameras, and the pixels whose nearest vertex
+    // proved hidden look again.
+    constexpr int kAsk = 4;
     std::vector<std::pair<int, int>> rays_of_views;  // (view, pixel index)
     for (int c = 0; c < num_views; ++c) {
       if (grids[c].vertex.empty()) continue;
@@ -1103,6 +1085,84 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       }
     }
     const int npx = static_cast<int>(rays_of_views.size());
+    std::vector<int> nearest(npx, -1);
+    std::vector<std::array<int, kAsk>> nearest_few(npx);
+    std::vector<int> open(npx);
+    for (int r = 0; r < npx; ++r) open[r] = r;
+    while (!open.empty()) {
+      const int num_open = static_cast<int>(open.size());
+#pragma omp parallel for schedule(static) num_threads(threads) if (threads > 1)
+      for (int o = 0; o < num_open; ++o) {
+        const int r = open[o];
+        const auto [c, i] = rays_of_views[r];
+        const Grid& g = grids[c];
+        const Eigen::Vector2d& px = data.views[c].pixels[i];
+        int cx, cy;
+        g.CellOf(px, &cx, &cy);
+        // The kAsk nearest, ascending (ties: the first met).
+        std::array<int, kAsk>& few = nearest_few[r];
+        std::array<double, kAsk> few_d2;
+        few.fill(-1);
+        few_d2.fill(std::numeric_limits<double>::infinity());
+        for (int y = std::max(cy - 1, 0); y <= std::min(cy + 1, g.gh - 1); ++y) {
+          for (int x = std::max(cx - 1, 0); x <= std::min(cx + 1, g.gw - 1); ++x) {
+            const int cell = y * g.gw + x;
+            for (int k = g.start[cell]; k < g.start[cell + 1]; ++k) {
+              const int candidate = g.order[k];
+              if (g.state[candidate] == kHidden) continue;
+              const double d2 = (g.pixel[candidate] - px).squaredNorm();
+              if (!(d2 < few_d2[kAsk - 1])) continue;
+              int at = kAsk - 1;
+              for (; at > 0 && d2 < few_d2[at - 1]; --at) {
+                few_d2[at] = few_d2[at - 1];
+                few[at] = few[at - 1];
+              }
+              few_d2[at] = d2;
+              few[at] = candidate;
+            }
+          }
+        }
+        nearest[r] = few[0];
+      }
+      // The vertices to test, each once.
+      std::vector<std::pair<int, int>> asked;  // (view, grid index)
+      std::vector<int> still_open;
+      for (const int r : open) {
+        const int c = rays_of_views[r].first, k = nearest[r];
+        if (k < 0) continue;
+        Grid& g = grids[c];
+        if (g.state[k] == kVisible) continue;
+        still_open.push_back(r);
+        for (const int f : nearest_few[r]) {
+          if (f < 0 || g.state[f] == kVisible) break;
+          if (g.state[f] == kUnknown) {
+            asked.emplace_back(c, f);
+            g.state[f] = kHidden + 1;  // asked in this round
+          }
+        }
+      }
+      if (asked.empty()) break;
+      std::vector<Ray> rays(asked.size());
+      for (size_t a = 0; a < asked.size(); ++a) {
+        const auto [c, k] = asked[a];
+        const Grid& g = grids[c];
+        const Vec3& centre = data.views[c].centre;
+        const Vec3 d = posed.V.row(g.vertex[k]).transpose() - centre;
+        rays[a].origin = centre.cast<float>();
+        rays[a].direction = (d / g.distance[k]).cast<float>();
+        rays[a].tnear = 0.0f;
+        rays[a].tfar = static_cast<float>(g.distance[k] - kVisibilityMargin);
+      }
+      std::vector<char> hidden;
+      OccludedAll(*posed_caster, rays, threads, &hidden);
+      for (size_t a = 0; a < asked.size(); ++a) {
+        grids[asked[a].first].state[asked[a].second] = hidden[a] ? kHidden : kVisible;
+      }
+      open.clear();
+      for (const int r : still_open) {
+        if (grids[rays_of_views[r].first].state[nearest[r]] == kHidden) open.push_back(r);
+      }
+    }
     std::vector<Pair> found(npx);
     std::vector<char> ok(npx, 0);
 #pragma omp parallel for schedule(static) num_threads(threads) if (threads > 1)
@@ -1110,23 +1170,7 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       const auto [c, i] = rays_of_views[r];
       const PreparedData::View& view = data.views[c];
       const Grid& g = grids[c];
-      const Eigen::Vector2d& px = view.pixels[i];
-      int cx, cy;
-      g.CellOf(px, &cx, &cy);
-      int best = -1;
-      double best_d2 = std::numeric_limits<double>::infinity();
-      for (int y = std::max(cy - 1, 0); y <= std::min(cy + 1, g.gh - 1); ++y) {
-        for (int x = std::max(cx - 1, 0); x <= std::min(cx + 1, g.gw - 1); ++x) {
-          const int cell = y * g.gw + x;
-          for (int k = g.start[cell]; k < g.start[cell + 1]; ++k) {
-            const double d2 = (g.pixel[g.order[k]] - px).squaredNorm();
-            if (d2 < best_d2) {
-              best_d2 = d2;
-              best = g.order[k];
-            }
-          }
-        }
-      }
+      const int best = nearest[r];
       if (best < 0) continue;
       const int v = g.vertex[best];
       const Vec3 p = posed.V.row(v).transpose();
