@@ -145,7 +145,11 @@ TrackStageOptions::TrackStageOptions() {
   // about a quarter faster.
   refine.model_vertex_stride = 8;
   refine.hull_vertex_stride = 64;
-  refine.threads = 0;
+  // The solve runs on one thread: the next frame's masks and hull are computed on the other
+  // cores meanwhile, and parallel loops in the correspondence search then wait for threads that
+  // those cores are busy with (track_benchmark, 100 frames: 24.9 ms a frame against 27.7 with
+  // every core).
+  refine.threads = 1;
   // The residuals reported per frame are those of the last pass's correspondences at the
   // result: a correspondence search less per solve (about 13 ms a frame), the same poses.
   refine.final_search = false;
@@ -265,7 +269,6 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
 
   PoseRefineOptions refine = options.refine;
   refine.anchor_weight = options.contact_weight;
-  if (options.threads > 0) refine.threads = options.threads;
   PoseInitOptions init = options.init;
   if (options.threads > 0) init.threads = options.threads;
 
@@ -545,7 +548,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
           longer.outer_iterations = std::max(refine.outer_iterations, options.rescue_passes);
           longer.solver_iterations = std::max(refine.solver_iterations, 15);
           auto limbs = SearchLimbs(body, *f.target, data, q, -1.0, init.limb_margin, longer,
-                                   refine.threads, refiner.get());
+                                   init.threads, refiner.get());
           if (!limbs.ok()) {
             return limbs.status().WithContext("track: frame " + std::to_string(fr.frame));
           }

@@ -114,7 +114,9 @@ struct TrackStageOptions {
   int boundary_stride = 8;
   ImageMotionOptions image_motion_options;  // its samples
   DriftCorrectionOptions drift;             // the windowed batch solve of a drift correction
-  int threads = 0;                          // worker threads, 0 = all cores, default 0
+  // Worker threads of the key frames' global fits and the limb search, 0 = all cores, default 0
+  // (the frame-to-frame solve has one, refine.threads).
+  int threads = 0;
   // When set, each frame's hull is written there as NNNNNN.ply (whole files only); default none.
   std::filesystem::path write_hulls_to;
 
