@@ -154,6 +154,12 @@ TrackStageOptions::TrackStageOptions() {
   // result: a correspondence search less per solve (about 13 ms a frame), the same poses.
   refine.final_search = false;
   init.headings = 12;
+  // Key frames' poses from nothing without the limb search: its 860 poses are 40% of a key
+  // frame's time (track_benchmark, 400 frames: 6.7 ms a frame of key frames against 10.7), and
+  // a key pose with a wrong limb does not replace a tracked pose that agrees better. On the
+  // accuracy benchmark only the two MakeHuman 131_01 clips changed, one 3.0 mm worse without it
+  // and the other 3.4 mm better.
+  init.search_limbs = false;
 }
 
 Status TrackStageOptions::Validate() const {

@@ -47,7 +47,8 @@ struct TrackStageOptions {
   // working volume: chosen as the hull stage does.
   VisualHullOptions hull;
   PoseRefineOptions refine;  // the per-frame solve (tracking defaults, see the constructor)
-  PoseInitOptions init;      // re-initialisation and key frames
+  // Re-initialisation and key frames (12 headings, no limb search by default, see the constructor).
+  PoseInitOptions init;
   // Frames between key frames re-fitted from scratch, >= 2, or 0 for none; default 60.
   int key_frame_interval = 60;
   // Mean silhouette IoU over the views below which a frame is a key frame, in [0, 1]; 0.8.

@@ -101,10 +101,11 @@ void AddRunCommand(CLI::App& app, Context& context) {
       ->capture_default_str();
   cmd->add_flag("--no-contacts", *no_contacts, "do not hold feet to the floor");
   cmd->add_flag("--no-limb-search", *no_limb_search,
-                "do not search each arm and leg on its own after a pose from nothing (fit "
-                "frames and key frames)");
+                "do not search each arm and leg on its own after a pose from nothing at the "
+                "fit frames");
   cmd->add_flag("--track-limb-search", *track_limb_search,
-                "also search each arm and leg where a tracked frame's agreement drops (slower)");
+                "also search each arm and leg after a key frame's pose from nothing and where a "
+                "tracked frame's agreement drops (slower)");
   cmd->add_flag("--image-motion", opts->track.image_motion,
                 "add the image-motion (optical-flow) term to tracking");
   cmd->add_flag("--hulls", opts->write_hulls, "also write hulls/NNNNNN.ply");
@@ -128,11 +129,8 @@ void AddRunCommand(CLI::App& app, Context& context) {
         const MaskSource source = ToMaskSource(*masks_from);
         o.fit.masks_from = o.track.masks_from = source;
         o.track.floor_contacts = !*no_contacts;
-        if (*no_limb_search) {
-          o.fit.init.search_limbs = false;
-          o.track.init.search_limbs = false;
-        }
-        o.track.limb_search = *track_limb_search;
+        if (*no_limb_search) o.fit.init.search_limbs = false;
+        o.track.limb_search = o.track.init.search_limbs = *track_limb_search;
         if (const Status valid = o.Validate(); !valid.ok()) {
           std::cerr << "mocap run: " << valid.message() << "\n";
           context.exit_code = 2;
