@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <memory>
 
 #include <opencv2/imgproc.hpp>
@@ -23,19 +24,24 @@ namespace {
 // The voxel size of these tests: 1 cm. At 512 x 512 with the default field of view (focal
 // 215 px) a pixel covers about 1.4 cm at the rig's 3 m radius, so the images, not the lattice,
 // limit the accuracy, while the hull and the dense reference carving of the 2 m x 2 m x 2.2 m
-// volume (8.8 million points) still run in a few seconds on two cores. The full 5 mm lattice
-// runs in tools/benchmarks/hull_benchmark.cc.
+// volume (8.8 million points) still run in a few seconds on two cores. The requirements' own
+// scale, 5 mm cells on 1024 x 1024 masks, has a test of its own (AtFiveMillimetresOnFullSizeMasks);
+// its speed is measured in tools/benchmarks/hull_benchmark.cc.
 constexpr double kVoxel = 0.01;
 
-// 8 cameras of 512 x 512 around the template body, posed mid-stride with the arms raised.
+// 8 cameras of `size` x `size` (default 512) around the template body, posed mid-stride with
+// the arms raised.
 struct Scene {
   std::vector<Camera> cameras;
   TriMesh truth;  // the posed body
   std::vector<cv::Mat> masks;
 };
 
-const Scene& GetScene() {
-  static const Scene* scene = [] {
+const Scene& GetScene(int size = 512) {
+  static std::map<int, const Scene*> scenes;
+  auto& scene = scenes[size];
+  if (scene != nullptr) return *scene;
+  scene = [size] {
     auto* s = new Scene;
     auto body = MakeTemplateBody();
     if (!body.ok()) {
@@ -43,8 +49,8 @@ const Scene& GetScene() {
       return s;
     }
     RingRigOptions ro;
-    ro.width = ro.height = 512;
-    ro.focal_length_px = 430.0 * 512 / 1024;  // the default field of view
+    ro.width = ro.height = size;
+    ro.focal_length_px = 430.0 * size / 1024;  // the default field of view
     s->cameras = MakeRingRig(ro);
     ProceduralMotionOptions po;
     po.num_frames = 40;
@@ -71,10 +77,10 @@ const Scene& GetScene() {
   return *scene;
 }
 
-VisualHullOptions TestOptions() {
+VisualHullOptions TestOptions(double voxel = kVoxel) {
   VisualHullOptions o;
   o.working_volume = Eigen::AlignedBox3d(Vec3(-1, -1, 0), Vec3(1, 1, 2.2));
-  o.voxel_size = kVoxel;
+  o.voxel_size = voxel;
   o.top_block_cells = 16;
   return o;
 }
@@ -95,7 +101,7 @@ bool InsideByParity(const RayCaster& rc, const Vec3& p) {
 }
 
 // Share of the truth's vertices inside the hull or within one cell of its surface.
-double ContainedFraction(const TriMesh& hull, const TriMesh& truth) {
+double ContainedFraction(const TriMesh& hull, const TriMesh& truth, double cell = kVoxel) {
   auto rc = RayCaster::Create(hull);
   if (!rc.ok()) {
     ADD_FAILURE() << rc.status().ToString();
@@ -104,7 +110,7 @@ double ContainedFraction(const TriMesh& hull, const TriMesh& truth) {
   int inside = 0;
   for (int i = 0; i < truth.num_vertices(); ++i) {
     const Vec3 p = truth.V.row(i).transpose();
-    if ((*rc)->Closest(p, kVoxel).face >= 0 || InsideByParity(**rc, p)) ++inside;
+    if ((*rc)->Closest(p, cell).face >= 0 || InsideByParity(**rc, p)) ++inside;
   }
   return static_cast<double>(inside) / truth.num_vertices();
 }
@@ -166,6 +172,51 @@ TEST(VisualHull, ContainsTheTruthAndReprojectsOntoTheMasks) {
       kVoxel, contained, *std::min_element(iou.begin(), iou.end()), hull->volume, truth_volume,
       static_cast<long long>(hull->occupied_cells), static_cast<long long>(tested),
       static_cast<long long>(points), 1e3 * hull->timings.carve, 1e3 * hull->timings.total);
+}
+
+// The requirements at their own scale: 5 mm cells and 8 views of 1024 x 1024. The strict hull
+// holds the truth and reprojects onto the masks; with camera 0's legs erased and k = 1, the same
+// figures hold within 1% (absolute), the dropped view's IoU aside (see the test below).
+TEST(VisualHull, AtFiveMillimetresOnFullSizeMasks) {
+  constexpr double kFine = 0.005;
+  const Scene& s = GetScene(1024);
+  ASSERT_EQ(s.masks.size(), 8u);
+  ASSERT_EQ(s.masks[0].cols, 1024);
+  const VisualHullOptions o = TestOptions(kFine);
+  auto clean = ComputeVisualHull(s.cameras, s.masks, o);
+  ASSERT_TRUE(clean.ok()) << clean.status().ToString();
+  ExpectCleanSurface(clean->mesh);
+  const double clean_contained = ContainedFraction(clean->mesh, s.truth, kFine);
+  EXPECT_GE(clean_contained, 0.995);
+  const std::vector<double> clean_iou = ReprojectionIoU(clean->mesh, s.cameras, s.masks);
+  ASSERT_EQ(clean_iou.size(), 8u);
+  for (size_t c = 0; c < clean_iou.size(); ++c) EXPECT_GE(clean_iou[c], 0.98) << "camera " << c;
+
+  std::vector<cv::Mat> corrupted = s.masks;
+  corrupted[0] = s.masks[0].clone();
+  const cv::Rect box = cv::boundingRect(corrupted[0]);
+  ASSERT_GT(box.height, 100);
+  const int cut = box.y + static_cast<int>(0.6 * box.height);
+  corrupted[0](cv::Rect(0, cut, corrupted[0].cols, corrupted[0].rows - cut)).setTo(0);
+  VisualHullOptions tolerant_options = o;
+  tolerant_options.tolerance = 1;
+  auto tolerant = ComputeVisualHull(s.cameras, corrupted, tolerant_options);
+  ASSERT_TRUE(tolerant.ok()) << tolerant.status().ToString();
+  ExpectCleanSurface(tolerant->mesh);
+  EXPECT_EQ(tolerant->rejected_views, std::vector<int>{0});
+  const double contained = ContainedFraction(tolerant->mesh, s.truth, kFine);
+  EXPECT_GE(contained, clean_contained - 0.01);
+  const std::vector<double> iou = ReprojectionIoU(tolerant->mesh, s.cameras, s.masks);
+  ASSERT_EQ(iou.size(), 8u);
+  for (size_t c = 1; c < iou.size(); ++c) {
+    EXPECT_GE(iou[c], clean_iou[c] - 0.01) << "camera " << c;
+  }
+  std::printf(
+      "hull at %.3f m, 1024 px: contained %.4f, IoU min %.4f, %d faces, %.1f ms; k = 1 with "
+      "camera 0 corrupted: contained %.4f, IoU min over kept %.4f\n",
+      kFine, clean_contained, *std::min_element(clean_iou.begin(), clean_iou.end()),
+      clean->mesh.num_faces(), 1e3 * clean->timings.total, contained,
+      *std::min_element(iou.begin() + 1, iou.end()));
 }
 
 TEST(VisualHull, HierarchyOccupiesExactlyTheDenseCarving) {
