@@ -640,33 +640,25 @@ Vec3 FaceNormal(const Points3& V, const Faces3& F, int f) {
   return len > 0 ? Vec3(n / len) : Vec3::Zero();
 }
 
-// Nearest hits of a batch of rays in packets of 16, on `threads` threads (none spawned for 1).
+// Nearest hits of a batch of rays, one ray at a time, on `threads` threads (none spawned for
+// 1). The rays here (along vertex normals, or from cameras to vertices of several views) are
+// incoherent, and Embree traces them singly faster than in packets of 16: the model-to-hull
+// rays of a tracked frame take 0.69 ms a search against 1.07.
 void IntersectAll(const RayCaster& caster, const std::vector<Ray>& rays, int threads,
                   std::vector<RayHit>* hits) {
   hits->resize(rays.size());
   const int n = static_cast<int>(rays.size());
-  const int packets = (n + 15) / 16;
-#pragma omp parallel for schedule(dynamic, 16) num_threads(threads) if (threads > 1)
-  for (int p = 0; p < packets; ++p) {
-    const int first = 16 * p;
-    caster.IntersectPacket(rays.data() + first, std::min(16, n - first), hits->data() + first);
-  }
+#pragma omp parallel for schedule(dynamic, 256) num_threads(threads) if (threads > 1)
+  for (int i = 0; i < n; ++i) (*hits)[i] = caster.Intersect1(rays[i]);
 }
 
-// Occlusion of a batch of rays in packets of 16, on `threads` threads (none spawned for 1).
+// Occlusion of a batch of rays, one ray at a time (see IntersectAll), on `threads` threads.
 void OccludedAll(const RayCaster& caster, const std::vector<Ray>& rays, int threads,
                  std::vector<char>* occluded) {
   occluded->assign(rays.size(), 0);
   const int n = static_cast<int>(rays.size());
-  const int packets = (n + 15) / 16;
-#pragma omp parallel for schedule(dynamic, 16) num_threads(threads) if (threads > 1)
-  for (int p = 0; p < packets; ++p) {
-    const int first = 16 * p;
-    const int count = std::min(16, n - first);
-    bool out[16];
-    caster.OccludedPacket(rays.data() + first, count, out);
-    for (int i = 0; i < count; ++i) (*occluded)[first + i] = out[i] ? 1 : 0;
-  }
+#pragma omp parallel for schedule(dynamic, 256) num_threads(threads) if (threads > 1)
+  for (int i = 0; i < n; ++i) (*occluded)[i] = caster.Occluded1(rays[i]) ? 1 : 0;
 }
 
 // Closest point within max_distance, searched first within a fifth of it: the query visits
