@@ -135,6 +135,16 @@ std::vector<double> ReprojectionIoU(const TriMesh& hull, const std::vector<Camer
   return iou;
 }
 
+// The masks with camera 0's lower 40% of the figure (the legs) erased.
+std::vector<cv::Mat> WithLegsErased(const std::vector<cv::Mat>& masks) {
+  std::vector<cv::Mat> corrupted = masks;
+  corrupted[0] = masks[0].clone();
+  const cv::Rect box = cv::boundingRect(corrupted[0]);
+  const int cut = box.y + static_cast<int>(0.6 * box.height);
+  corrupted[0](cv::Rect(0, cut, corrupted[0].cols, corrupted[0].rows - cut)).setTo(0);
+  return corrupted;
+}
+
 void ExpectCleanSurface(const TriMesh& mesh) {
   ASSERT_GT(mesh.num_faces(), 0);
   EXPECT_TRUE(IsClosed(mesh));
@@ -192,12 +202,8 @@ TEST(VisualHull, AtFiveMillimetresOnFullSizeMasks) {
   ASSERT_EQ(clean_iou.size(), 8u);
   for (size_t c = 0; c < clean_iou.size(); ++c) EXPECT_GE(clean_iou[c], 0.98) << "camera " << c;
 
-  std::vector<cv::Mat> corrupted = s.masks;
-  corrupted[0] = s.masks[0].clone();
-  const cv::Rect box = cv::boundingRect(corrupted[0]);
-  ASSERT_GT(box.height, 100);
-  const int cut = box.y + static_cast<int>(0.6 * box.height);
-  corrupted[0](cv::Rect(0, cut, corrupted[0].cols, corrupted[0].rows - cut)).setTo(0);
+  const std::vector<cv::Mat> corrupted = WithLegsErased(s.masks);
+  ASSERT_GT(cv::boundingRect(corrupted[0]).height, 100);
   VisualHullOptions tolerant_options = o;
   tolerant_options.tolerance = 1;
   auto tolerant = ComputeVisualHull(s.cameras, corrupted, tolerant_options);
@@ -417,13 +423,8 @@ TEST(VisualHull, ToleranceOneSurvivesAViewWithAnErasedLimb) {
   const double clean_contained = ContainedFraction(clean->mesh, s.truth);
   const std::vector<double> clean_iou = ReprojectionIoU(clean->mesh, s.cameras, s.masks);
 
-  // Camera 0 loses the lower 40% of the figure (the legs).
-  std::vector<cv::Mat> corrupted = s.masks;
-  corrupted[0] = s.masks[0].clone();
-  const cv::Rect box = cv::boundingRect(corrupted[0]);
-  ASSERT_GT(box.height, 50);
-  const int cut = box.y + static_cast<int>(0.6 * box.height);
-  corrupted[0](cv::Rect(0, cut, corrupted[0].cols, corrupted[0].rows - cut)).setTo(0);
+  const std::vector<cv::Mat> corrupted = WithLegsErased(s.masks);
+  ASSERT_GT(cv::boundingRect(corrupted[0]).height, 30);
 
   // The strict intersection loses the legs: the corruption is real.
   auto strict = ComputeVisualHull(s.cameras, corrupted, clean_options);
