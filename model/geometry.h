@@ -32,6 +32,17 @@ double SignedVolume(const TriMesh& mesh);
 // Sum of triangle areas.
 double SurfaceArea(const TriMesh& mesh);
 
+// Volume (cubic metres) and centroid of a solid.
+struct SolidMoments {
+  double volume = 0;
+  Vec3 centroid = Vec3::Zero();
+};
+// The part at z >= z_min of the solid a closed, outward-oriented mesh encloses: the faces
+// clipped to that half-space, the divergence theorem with fields that have no z-component, so
+// that the open cut at z = z_min (its cap) adds nothing and need not be built. Exact for a
+// closed mesh; volume 0 and centroid 0 when nothing lies above z_min.
+SolidMoments SolidMomentsAbove(const TriMesh& mesh, double z_min);
+
 // Rotation of `angle` radians about the unit `axis`.
 inline Mat3 AxisAngle(const Vec3& axis, double angle) {
   return Eigen::AngleAxisd(angle, axis).toRotationMatrix();

@@ -152,13 +152,11 @@ Result<CanonicalJointMap> MakeHumanCanonicalMap(const Skeleton& sk) {
       return Internal("MakeHuman canonical map: no rule for canonical joint '" + name + "'");
     }
     if (name == "head") {
-      MOCAP_ASSIGN_OR_RETURN(const CanonicalJointSource base, bone("Head"));
-      const int site = sk.FindSite("Head_tail");
+      const int site = sk.FindSite("Head_centre");
       if (site < 0) {
-        return NotFound("MakeHuman canonical map: the skeleton has no site 'Head_tail'");
+        return NotFound("MakeHuman canonical map: the skeleton has no site 'Head_centre'");
       }
-      map.sources.push_back(
-          CanonicalJointSource::Blend(base, CanonicalJointSource::AtSite(sk, site), 0.5));
+      map.sources.push_back(CanonicalJointSource::AtSite(sk, site));
       continue;
     }
     MOCAP_ASSIGN_OR_RETURN(CanonicalJointSource s, bone(it->second));

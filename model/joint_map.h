@@ -72,8 +72,9 @@ CanonicalJointMap IdentityCanonicalMap(const Skeleton& skeleton);
 //            midpoint of the hip-joint centres, Blend() of the two hips gives it
 //   spine    Spine head (lumbar spine; LowerBack's head is only 46 mm above the Hips head)
 //   chest    Spine1 head          neck   Neck head (base of the neck)
-//   head     midpoint of the Head bone's head (the skull base) and its tail (the crown), the
-//            Head_tail site
+//   head     the Head_centre site (LoadMakeHumanBody): the centroid of the solid above the chin,
+//            as the template's head joint is the centre of its head. (The midpoint of the Head
+//            bone, skull base to crown, lies 54 mm behind and above it.)
 //   per side clavicle LeftShoulder (sterno-clavicular joint), shoulder LeftArm (gleno-humeral
 //            centre), elbow LeftForeArm, wrist LeftHand, hip LeftUpLeg (hip-joint centre),
 //            knee LeftLeg, ankle LeftFoot, toe LeftToeBase (ball of the foot); Right... alike.

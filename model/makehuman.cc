@@ -575,6 +575,21 @@ Result<MakeHumanBody> LoadMakeHumanBody(const MakeHumanOptions& options) {
     if (inserted) out.model.part_names.push_back(part);
     out.model.part_labels[v] = it->second;
   }
+  // The head's centre: the centroid of the solid above the lowest vertex of the head part (the
+  // chin), fixed to the Head bone. The rig's own Head bone runs from the skull base to the crown,
+  // whose midpoint lies 43 mm behind and 33 mm above that centroid on the unmodified body.
+  const int head_joint = sk.Find("Head");
+  const auto head_part = part_index.find("head");
+  if (head_joint >= 0 && head_part != part_index.end()) {
+    double chin = std::numeric_limits<double>::infinity();
+    for (int v = 0; v < nv; ++v) {
+      if (out.model.part_labels[v] == head_part->second) chin = std::min(chin, mesh.V(v, 2));
+    }
+    const SolidMoments head = SolidMomentsAbove(mesh, chin);
+    if (head.volume > 0) {
+      sk.AddSite({"Head_centre", head_joint, head.centroid - sk.RestPosition(head_joint)});
+    }
+  }
   out.model.skinning = SkinningMethod::kLinear;
   MOCAP_RETURN_IF_ERROR(out.model.Validate().WithContext(options.data_dir));
   return out;

@@ -59,12 +59,13 @@ struct MakeHumanBody {
   // Skeleton: one joint per rig bone, named as the bone, at the bone's head, parented as in the
   // rig (parents first: a depth-first walk from the root, children in name order). The root is
   // a free joint, every other bone a ball joint about the world X, Y, Z axes with limits of
-  // +-pi; leaf bones' tails are sites "<bone>_tail". Mesh: the `body` group, its quads split
-  // along the shorter diagonal of the unmodified base mesh (so every shape has the same
-  // triangles), outward oriented. Weights: the rig's, the largest 4 per vertex, renormalised. Part
-  // labels: the bone of largest weight, grouped into parts (pelvis, abdomen, chest, neck, head,
-  // <side>_clavicle, _upper_arm, _forearm, _hand, _thigh, _shank, _foot; a bone outside this
-  // rig's naming is a part of its own name).
+  // +-pi; leaf bones' tails are sites "<bone>_tail", and the site "Head_centre" on the
+  // Head bone is the centroid of the solid above the head part's lowest vertex. Mesh: the `body`
+  // group, its quads split along the shorter diagonal of the unmodified base mesh (so every shape
+  // has the same triangles), outward oriented. Weights: the rig's, the largest 4 per vertex,
+  // renormalised. Part labels: the bone of largest weight, grouped into parts (pelvis, abdomen,
+  // chest, neck, head, <side>_clavicle, _upper_arm, _forearm, _hand, _thigh, _shank, _foot; a bone
+  // outside this rig's naming is a part of its own name).
   BodyModel model;
   // The names (file stems) of the applied targets, in the order applied.
   std::vector<std::string> applied_targets;

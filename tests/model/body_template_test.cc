@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -199,6 +200,25 @@ TEST_P(TemplateBodyTest, IsOneClosedGenusZeroManifoldWithoutSelfIntersection) {
   EXPECT_FALSE(DoesSelfIntersect(m));
   EXPECT_GE(m.num_vertices(), 3000);
   EXPECT_LE(m.num_vertices(), 15000);
+}
+
+// The head joint is the head's centre, as the MakeHuman body's Head_centre site is (the centroid
+// of the solid above the chin), so that the two bodies' canonical heads mean the same point.
+TEST_P(TemplateBodyTest, HeadJointIsTheCentroidOfTheHead) {
+  const BodyModel& body = Body(GetParam());
+  ASSERT_GT(body.rest_mesh.num_faces(), 0);
+  const int head_part = static_cast<int>(
+      std::find(body.part_names.begin(), body.part_names.end(), "head") - body.part_names.begin());
+  ASSERT_LT(head_part, static_cast<int>(body.part_names.size()));
+  double chin = 1e9;
+  for (int v = 0; v < body.rest_mesh.num_vertices(); ++v) {
+    if (body.part_labels[v] == head_part) chin = std::min(chin, body.rest_mesh.V(v, 2));
+  }
+  const SolidMoments head = SolidMomentsAbove(body.rest_mesh, chin);
+  const Vec3 joint = body.skeleton.RestPosition(body.skeleton.Find("head"));
+  // Within 1 cm, a twentieth of the head's height.
+  EXPECT_LT((joint - head.centroid).norm(), 0.01)
+      << "joint " << joint.transpose() << ", centroid " << head.centroid.transpose();
 }
 
 TEST_P(TemplateBodyTest, WeightsAndLabelsAreValid) {

@@ -40,7 +40,8 @@ Skeleton MakeHumanLikeSkeleton(bool with_head_site = true, bool with_left_foot =
   const int neck = sk.AddJoint(Ball("Neck", spine1, Vec3(0, -0.01, 0.16)));
   const int neck1 = sk.AddJoint(Ball("Neck1", neck, Vec3(0, -0.03, 0.05)));
   const int head = sk.AddJoint(Ball("Head", neck1, Vec3(0, 0.02, 0.05)));
-  if (with_head_site) sk.AddSite({"Head_tail", head, Vec3(0, 0.01, 0.14)});
+  sk.AddSite({"Head_tail", head, Vec3(0, 0.01, 0.14)});
+  if (with_head_site) sk.AddSite({"Head_centre", head, Vec3(0, -0.04, 0.04)});
   for (int side = 0; side < 2; ++side) {
     const double sx = side == 0 ? 1 : -1;
     const std::string s = side == 0 ? "Left" : "Right";
@@ -202,9 +203,10 @@ TEST(MakeHumanCanonicalMap, PlacesEachJointOnItsBone) {
   for (const auto& [canonical, b] : expected) {
     EXPECT_LT((at(canonical) - bone(b)).norm(), 1e-12) << canonical << " <- " << b;
   }
-  // The head centre: halfway between the skull base and the crown, at any pose.
-  const Vec3 crown = SitePosition(sk, st, sk.FindSite("Head_tail"));
-  EXPECT_LT((at("head") - 0.5 * (bone("Head") + crown)).norm(), 1e-12);
+  // The head centre: the site LoadMakeHumanBody puts there, at any pose.
+  const Vec3 centre = SitePosition(sk, st, sk.FindSite("Head_centre"));
+  EXPECT_LT((at("head") - centre).norm(), 1e-12);
+  EXPECT_GT((at("head") - bone("Head")).norm(), 0.05);
 }
 
 TEST(MakeHumanCanonicalMap, NamesWhatIsMissing) {
@@ -215,7 +217,7 @@ TEST(MakeHumanCanonicalMap, NamesWhatIsMissing) {
       << no_foot.status().ToString();
   const Result<CanonicalJointMap> no_site = MakeHumanCanonicalMap(MakeHumanLikeSkeleton(false));
   ASSERT_FALSE(no_site.ok());
-  EXPECT_NE(no_site.status().message().find("'Head_tail'"), std::string::npos)
+  EXPECT_NE(no_site.status().message().find("'Head_centre'"), std::string::npos)
       << no_site.status().ToString();
   const Result<CanonicalJointMap> canonical = MakeHumanCanonicalMap(MakeCanonicalSkeleton());
   EXPECT_EQ(canonical.status().code(), StatusCode::kNotFound);

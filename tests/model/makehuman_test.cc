@@ -2,9 +2,11 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <map>
 #include <memory>
 #include <set>
@@ -116,9 +118,10 @@ TEST_F(MakeHumanData, LoadsTheBodyGroupWithTheRigsBones) {
             model().skeleton.Find("LeftArm"));
   EXPECT_EQ(model().skeleton.joint(model().skeleton.Find("Neck1")).parent,
             model().skeleton.Find("Neck"));
-  // Leaf bones: Head, and per side the toe, the thumb and the finger.
-  EXPECT_EQ(model().skeleton.sites().size(), 7u);
+  // Leaf bones: Head, and per side the toe, the thumb and the finger; and the head's centre.
+  EXPECT_EQ(model().skeleton.sites().size(), 8u);
   EXPECT_GE(model().skeleton.FindSite("Head_tail"), 0);
+  EXPECT_GE(model().skeleton.FindSite("Head_centre"), 0);
   EXPECT_GE(model().skeleton.FindSite("LeftToeBase_tail"), 0);
   EXPECT_TRUE(body_->applied_targets.empty());
   // The body group is the first 13,380 vertices of base.obj.
@@ -312,6 +315,40 @@ TEST_F(MakeHumanData, CanonicalJointsLieInsideTheBody) {
   EXPECT_LT(at("left_knee").z(), at("left_hip").z());
   EXPECT_LT(at("left_ankle").z(), at("left_knee").z());
   EXPECT_LT(at("left_toe").y(), at("left_ankle").y());
+}
+
+// The head's centre is the centroid of the solid above the chin, inside the head part's box,
+// well in front of and below the midpoint of the Head bone (skull base to crown).
+TEST_F(MakeHumanData, HeadCentreIsTheCentroidOfTheHead) {
+  const BodyModel& m = model();
+  const Skeleton& sk = m.skeleton;
+  const int head_part = static_cast<int>(
+      std::find(m.part_names.begin(), m.part_names.end(), "head") - m.part_names.begin());
+  ASSERT_LT(head_part, static_cast<int>(m.part_names.size()));
+  Vec3 lo = Vec3::Constant(1e9), hi = Vec3::Constant(-1e9);
+  for (int v = 0; v < m.rest_mesh.num_vertices(); ++v) {
+    if (m.part_labels[v] != head_part) continue;
+    lo = lo.cwiseMin(m.rest_mesh.V.row(v).transpose());
+    hi = hi.cwiseMax(m.rest_mesh.V.row(v).transpose());
+  }
+  const int site = sk.FindSite("Head_centre");
+  ASSERT_GE(site, 0);
+  const KinematicState rest = ForwardKinematics(sk, m.RestPose());
+  const Vec3 centre = SitePosition(sk, rest, site);
+  const SolidMoments head = SolidMomentsAbove(m.rest_mesh, lo.z());
+  EXPECT_LT((centre - head.centroid).norm(), 1e-12);
+  // An adult head holds 3 to 5 litres.
+  EXPECT_GT(head.volume, 0.003);
+  EXPECT_LT(head.volume, 0.005);
+  EXPECT_TRUE((centre.array() > lo.array()).all() && (centre.array() < hi.array()).all())
+      << centre.transpose() << " outside " << lo.transpose() << " .. " << hi.transpose();
+  EXPECT_NEAR(centre.x(), 0.0, 1e-3);
+  const Vec3 mid = 0.5 * (rest.JointPosition(sk.Find("Head")) +
+                          SitePosition(sk, rest, sk.FindSite("Head_tail")));
+  std::cout << "  head centre " << centre.transpose() << ", Head bone midpoint " << mid.transpose()
+            << ", volume " << 1000 * head.volume << " L\n";
+  EXPECT_LT(centre.y(), mid.y() - 0.02);  // the face is at -y
+  EXPECT_LT(centre.z(), mid.z() - 0.02);
 }
 
 TEST_F(MakeHumanData, RestPoseSkinningIsTheIdentityAndBonesMoveTheirVertices) {

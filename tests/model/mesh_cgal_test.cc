@@ -376,5 +376,38 @@ TEST(KeepLargestComponents, DropsSmallPieces) {
   EXPECT_EQ(KeepLargestComponents(both, 1.0).num_faces(), 12);
 }
 
+// The solid above a plane: a box cut across, a box moved away from the origin, a box wholly
+// below, and a sphere's cap, against their closed forms.
+TEST(SolidMomentsAbove, MatchesBoxesAndASphericalCap) {
+  const TriMesh cube = MakeBox(Vec3::Zero(), Vec3::Ones());
+  const SolidMoments whole = SolidMomentsAbove(cube, -1.0);
+  EXPECT_NEAR(whole.volume, 1.0, 1e-12);
+  EXPECT_LT((whole.centroid - Vec3::Constant(0.5)).norm(), 1e-12);
+  const SolidMoments top = SolidMomentsAbove(cube, 0.25);
+  EXPECT_NEAR(top.volume, 0.75, 1e-12);
+  EXPECT_LT((top.centroid - Vec3(0.5, 0.5, 0.625)).norm(), 1e-12) << top.centroid.transpose();
+
+  // The fields' origin does not matter: a box away from it, cut through its middle.
+  const Vec3 lo(3.0, -2.0, 1.0), hi(3.4, -1.5, 2.0);
+  const SolidMoments moved = SolidMomentsAbove(MakeBox(lo, hi), 1.8);
+  EXPECT_NEAR(moved.volume, 0.4 * 0.5 * 0.2, 1e-12);
+  EXPECT_LT((moved.centroid - Vec3(3.2, -1.75, 1.9)).norm(), 1e-12) << moved.centroid.transpose();
+
+  const SolidMoments none = SolidMomentsAbove(cube, 1.5);
+  EXPECT_EQ(none.volume, 0.0);
+  EXPECT_EQ(none.centroid, Vec3::Zero());
+
+  // A cap of height h = 0.7 r (cut through faces of every slope): volume pi h^2 (3r - h) / 3,
+  // centroid 3 (2r - h)^2 / (4 (3r - h)) above the centre; within the surface's 1% error.
+  const double r = 0.1, h = 0.7 * r;
+  const SolidMoments cap = SolidMomentsAbove(MakeSphere(r, r / 20), r - h);
+  const double volume = kPi * h * h * (3 * r - h) / 3;
+  EXPECT_NEAR(cap.volume, volume, 0.01 * volume);
+  const double z = 3 * (2 * r - h) * (2 * r - h) / (4 * (3 * r - h));
+  EXPECT_NEAR(cap.centroid.z(), z, 0.01 * r);
+  EXPECT_NEAR(cap.centroid.x(), 0.0, 1e-3 * r);
+  EXPECT_NEAR(cap.centroid.y(), 0.0, 1e-3 * r);
+}
+
 }  // namespace
 }  // namespace mocap
