@@ -201,6 +201,7 @@ class PoseCache final : public ceres::EvaluationCallback {
     // Zeroed once per pass: Compute() writes the columns of the dofs that move each vertex, the
     // same ones at every pose, and the others stay zero.
     jacobians_.assign(3 * vertices_.size() * static_cast<size_t>(np), 0.0);
+    PrepareSlots();
   }
 
   void PrepareForEvaluation(bool evaluate_jacobians, bool new_evaluation_point) override {
@@ -216,6 +217,77 @@ class PoseCache final : public ceres::EvaluationCallback {
   }
 
  private:
+  // What of a slot's Jacobian does not change with the pose, found once per pass: its vertex's
+  // influences, and the joints that move it (each with W, the sum of the weights of the
+  // influences it moves, and those influences as a bit mask), in the order the chains from the
+  // influences to the root first reach them; and per joint, its dofs that are free parameters
+  // (the root's rotation apart when it is solved as a delta).
+  struct Influence {
+    int joint;
+    double weight;
+  };
+  struct Mover {
+    int joint;
+    double W;
+    unsigned mask;
+  };
+  struct DofColumn {
+    int dof, param;
+    bool translation;
+  };
+
+  void PrepareSlots() {
+    const Skeleton& sk = model_.skeleton;
+    const int nj = sk.num_joints();
+    joint_columns_.assign(nj + 1, 0);
+    columns_.clear();
+    for (int j = 0; j < nj; ++j) {
+      joint_columns_[j] = static_cast<int>(columns_.size());
+      for (int d = sk.dof_offset(j); d < sk.dof_offset(j) + sk.dof_count(j); ++d) {
+        const int i = layout_.param_of_dof[d];
+        if (i < 0 || (layout_.delta_root && layout_.IsRootRotation(d))) continue;
+        columns_.push_back({d, i, false});
+      }
+    }
+    joint_columns_[nj] = static_cast<int>(columns_.size());
+    parents_.resize(nj);
+    for (int j = 0; j < nj; ++j) parents_[j] = sk.joint(j).parent;
+
+    const int n = static_cast<int>(vertices_.size());
+    slot_influences_.assign(n + 1, 0);
+    slot_movers_.assign(n + 1, 0);
+    influences_.clear();
+    movers_.clear();
+    std::vector<int> mover_of_joint(nj, -1);
+    for (int s = 0; s < n; ++s) {
+      const int v = vertices_[s];
+      slot_influences_[s] = static_cast<int>(influences_.size());
+      slot_movers_[s] = static_cast<int>(movers_.size());
+      int k_local = 0;
+      for (int k = 0; k < kMaxInfluences; ++k) {
+        const int j = model_.weights.joints(v, k);
+        if (j < 0) continue;
+        const double w = model_.weights.weights(v, k);
+        if (!(w > 0)) continue;
+        influences_.push_back({j, w});
+        for (int a = j; a >= 0; a = parents_[a]) {
+          if (mover_of_joint[a] < 0) {
+            mover_of_joint[a] = static_cast<int>(movers_.size());
+            movers_.push_back({a, 0.0, 0u});
+          }
+          Mover& m = movers_[mover_of_joint[a]];
+          m.W += w;
+          m.mask |= 1u << k_local;
+        }
+        ++k_local;
+      }
+      for (size_t m = slot_movers_[s]; m < movers_.size(); ++m)
+        mover_of_joint[movers_[m].joint] = -1;
+    }
+    slot_influences_[n] = static_cast<int>(influences_.size());
+    slot_movers_[n] = static_cast<int>(movers_.size());
+  }
+
   void Compute(const double* x, bool jacobians) {
     const int np = layout_.num_params();
     const Eigen::VectorXd q = PoseFromParams(layout_, origin_, x);
@@ -230,6 +302,15 @@ class PoseCache final : public ceres::EvaluationCallback {
     if (layout_.delta_root) root_block = LeftJacobian(RootRotationVector(layout_, x));
     const Vec3 root_origin = state.JointPosition(layout_.root_joint);
     const int n = static_cast<int>(vertices_.size());
+    // The dofs' world axes, once per evaluation.
+    axes_.resize(columns_.size());
+    for (size_t c = 0; c < columns_.size(); ++c) {
+      const int d = columns_[c].dof;
+      axes_[c] = state.dof_axis_in_world.row(d).transpose();
+      columns_[c].translation = state.dof_is_translation[d];
+    }
+    joint_origins_.resize(sk.num_joints());
+    for (int j = 0; j < sk.num_joints(); ++j) joint_origins_[j] = state.JointPosition(j);
     // Serial: called once per evaluation from the solver's thread, a few milliseconds; parallel
     // regions here cost more than they save when the cores are shared.
     //
@@ -237,29 +318,16 @@ class PoseCache final : public ceres::EvaluationCallback {
     // the sums of w_k and w_k p_k over the bones k that joint j moves, the column is
     // a x (P_j - W_j o_j) for a rotation and W_j a for a translation (the weighted sum of the
     // bones' PointJacobian columns, one cross product per joint instead of one per bone).
-    const int nj = sk.num_joints();
-    std::vector<double> W(nj, 0.0);
-    std::vector<Vec3> P(nj, Vec3::Zero());
-    std::vector<int> touched;
-    touched.reserve(nj);
     for (int s = 0; s < n; ++s) {
       const int v = vertices_[s];
       const Vec3 rest = model_.rest_mesh.V.row(v).transpose();
+      const int i0 = slot_influences_[s], ni = slot_influences_[s + 1] - i0;
+      std::array<Vec3, kMaxInfluences> pk;
       Vec3 p = Vec3::Zero();
-      touched.clear();
-      for (int k = 0; k < kMaxInfluences; ++k) {
-        const int j = model_.weights.joints(v, k);
-        if (j < 0) continue;
-        const double w = model_.weights.weights(v, k);
-        if (!(w > 0)) continue;  // a joint may appear in `touched` once only (see below)
-        const Vec3 pj = transforms[j] * rest;
-        p += w * pj;
-        if (!jacobians) continue;
-        for (int a = j; a >= 0; a = sk.joint(a).parent) {
-          if (W[a] == 0.0) touched.push_back(a);
-          W[a] += w;
-          P[a] += w * pj;
-        }
+      for (int k = 0; k < ni; ++k) {
+        const Influence& inf = influences_[i0 + k];
+        pk[k] = transforms[inf.joint] * rest;
+        p += inf.weight * pk[k];
       }
       // Dual-quaternion models: exact positions, the linear-blend Jacobian as its
       // approximation (the two agree to first order away from large bone rotations).
@@ -267,17 +335,19 @@ class PoseCache final : public ceres::EvaluationCallback {
       for (int r = 0; r < 3; ++r) positions_[3 * s + r] = p[r];
       if (!jacobians) continue;
       double* out = &jacobians_[3 * static_cast<size_t>(s) * np];
-      for (int j : touched) {
-        const Vec3 arm = P[j] - W[j] * state.JointPosition(j);
-        for (int d = sk.dof_offset(j); d < sk.dof_offset(j) + sk.dof_count(j); ++d) {
-          const int i = layout_.param_of_dof[d];
-          if (i < 0 || (layout_.delta_root && layout_.IsRootRotation(d))) continue;
-          const Vec3 axis = state.dof_axis_in_world.row(d).transpose();
-          const Vec3 col = state.dof_is_translation[d] ? Vec3(W[j] * axis) : axis.cross(arm);
+      for (int m = slot_movers_[s]; m < slot_movers_[s + 1]; ++m) {
+        const Mover& mover = movers_[m];
+        Vec3 P = Vec3::Zero();
+        for (int k = 0; k < ni; ++k) {
+          if ((mover.mask >> k) & 1u) P += influences_[i0 + k].weight * pk[k];
+        }
+        const Vec3 arm = P - mover.W * joint_origins_[mover.joint];
+        for (int c = joint_columns_[mover.joint]; c < joint_columns_[mover.joint + 1]; ++c) {
+          const Vec3& axis = axes_[c];
+          const Vec3 col = columns_[c].translation ? Vec3(mover.W * axis) : axis.cross(arm);
+          const int i = columns_[c].param;
           for (int r = 0; r < 3; ++r) out[r * np + i] = col[r];
         }
-        W[j] = 0.0;
-        P[j].setZero();
       }
       if (layout_.delta_root) {
         // Rotating the whole body by exp(J_l(w) dw) about the root: dp = -[p - o]x J_l dw.
@@ -302,6 +372,16 @@ class PoseCache final : public ceres::EvaluationCallback {
   bool have_jacobians_ = false;
   std::vector<double> positions_;  // #slots by 3
   std::vector<double> jacobians_;  // #slots by 3 by #params
+
+  // PrepareSlots(): per slot, its ranges of influences_ and movers_ (#slots + 1 offsets); per
+  // joint, its range of columns_ (#joints + 1 offsets).
+  std::vector<int> slot_influences_, slot_movers_, joint_columns_, parents_;
+  std::vector<Influence> influences_;
+  std::vector<Mover> movers_;
+  std::vector<DofColumn> columns_;
+  // Compute(): per column its world axis, per joint its origin.
+  std::vector<Vec3> axes_;
+  std::vector<Vec3> joint_origins_;
 };
 
 // One correspondence: a plane with unit normal n through the data point; the model point is
