@@ -1510,6 +1510,7 @@ Result<Eigen::VectorXd> PoseRefiner::Impl::Solve(const Eigen::VectorXd& q,
   so.logging_type = ceres::SILENT;
   so.minimizer_progress_to_stdout = false;
   so.function_tolerance = 1e-6;
+  if (!options.line_search) so.max_num_line_search_step_size_iterations = 0;
   ceres::Solver::Summary summary;
   ceres::Solve(so, &problem, &summary);
   *iterations += static_cast<int>(summary.iterations.size()) - 1;

@@ -144,6 +144,12 @@ struct PoseRefineOptions {
   // search (one of outer_iterations + 1) for callers that only need the pose: the figures are
   // then those of the last pass's correspondences at the result. The pose is the same either way.
   bool final_search = true;
+  // A projected line search along each Levenberg-Marquardt step (Ceres' default with bounds),
+  // default true. It evaluates every residual and its Jacobian once more per iteration, mostly
+  // at the point the step's cost is evaluated at anyway, and a step it shortens is rare: false
+  // makes each iteration about a third cheaper, for callers that start near the solution
+  // (tracking) and run many solves.
+  bool line_search = true;
   // Per dof: true = held at its initial value. Empty (default) = none; else one per dof.
   std::vector<bool> fixed_dofs;
   // Threads of the correspondence searches, 0 = all cores, default 0. The solver itself runs on

@@ -153,6 +153,10 @@ TrackStageOptions::TrackStageOptions() {
   // The residuals reported per frame are those of the last pass's correspondences at the
   // result: a correspondence search less per solve (about 13 ms a frame), the same poses.
   refine.final_search = false;
+  // No line search along the steps: a solve starts near its solution from the prediction, and
+  // the line search's extra evaluations were a tenth of tracking (track_benchmark, 100 frames:
+  // 19.7 ms a frame against 22.2).
+  refine.line_search = false;
   init.headings = 12;
   // Key frames' poses from nothing without the limb search: its 860 poses are 40% of a key
   // frame's time (track_benchmark, 400 frames: 6.7 ms a frame of key frames against 10.7), and
