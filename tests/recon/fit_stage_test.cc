@@ -237,12 +237,12 @@ TEST(FitStageTest, MakeHumanSubject) {
   ASSERT_TRUE(report.ok()) << report.status().ToString();
   const Accuracy acc = Evaluate(so.out_dir, *report);
   std::printf("after removing each joint's mean offset: %.1f mm\n", 1000 * acc.joint_offset_free);
-  // Not met yet, so printed rather than asserted: the raw joint error <= 25 mm (measured 47.0
-  // mm: the two rigs place their joints differently, and the template's proportions hold its
-  // arm lengths) and the surface, mean <= 8 mm and p95 <= 20 mm (measured 10.5 and 32.7 mm: the
-  // template has no fingers or ears). Asserted: once each joint's mean offset over the fitted
-  // frames is removed, the joints move with the truth's within the 25 mm requirement (measured
-  // 10.9 mm), which guards the pose fit itself.
+  // Not met yet, so printed rather than asserted: the raw joint error <= 25 mm (measured 27.9
+  // mm: the two rigs place their joints differently, and the elbows land low: a walk's nearly
+  // straight arms hardly show where they bend) and the surface, mean <= 8 mm and p95 <= 20 mm
+  // (measured 9.8 and 31.1 mm: the template has no fingers or ears). Asserted: once each joint's
+  // mean offset over the fitted frames is removed, the joints move with the truth's within the
+  // 25 mm requirement (measured 9.5 mm), which guards the pose fit itself.
   EXPECT_LE(acc.joint_offset_free, 0.025);
 }
 
@@ -255,8 +255,8 @@ TriMesh Box(double x, double y, double width, double depth, double height) {
         (i & 4) ? height : 0.0;
   }
   m.F.resize(12, 3);
-  m.F << 0, 2, 1, 1, 2, 3, 4, 5, 6, 5, 7, 6, 0, 1, 4, 1, 5, 4, 2, 6, 3, 3, 6, 7, 0, 4, 2, 2, 4,
-      6, 1, 3, 5, 3, 7, 5;
+  m.F << 0, 2, 1, 1, 2, 3, 4, 5, 6, 5, 7, 6, 0, 1, 4, 1, 5, 4, 2, 6, 3, 3, 6, 7, 0, 4, 2, 2, 4, 6,
+      1, 3, 5, 3, 7, 5;
   return m;
 }
 

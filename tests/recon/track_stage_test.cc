@@ -223,15 +223,15 @@ TEST(TrackStageTest, MakeHumanWalkingHoldsFeetStill) {
   MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
   MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
   const MotionAccuracy acc = TrackMakeHuman("track_stage_test_makehuman", "", 0);
-  // The bounds: every frame valid, MPJPE <= 30 mm (measured 28.6 mm), <= 15 mm after
-  // removing each joint's mean offset (measured 11.3 mm), contacts found in a walk and feet held
-  // during them (<= 1 cm of sliding; measured 0.2 mm in 25 contact frames). The raw MPJPE holds
-  // the difference between the two rigs' joint centres (fit_stage_test: about 33 mm at the
+  // The bounds: every frame valid, MPJPE <= 30 mm (measured 22.2 mm), <= 15 mm after
+  // removing each joint's mean offset (measured 10.1 mm), contacts found in a walk and feet held
+  // during them (<= 1 cm of sliding; measured 0.6 mm in 25 contact frames). The raw MPJPE holds
+  // the difference between the two bodies' joint centres (fit_stage_test: about 28 mm at the
   // fitted frames), which the offset-free figure removes.
   EXPECT_GE(acc.valid_share, 0.98);
   EXPECT_LE(acc.mpjpe, 0.030);
   EXPECT_LE(acc.offset_free, 0.015);
-  EXPECT_LE(acc.worst_valid_joint, 0.150);  // measured 86 mm: the rigs' offsets, plus error
+  EXPECT_LE(acc.worst_valid_joint, 0.150);  // measured 82 mm: the rigs' offsets, plus error
   EXPECT_GE(acc.contact_frames, 10);
   EXPECT_LE(acc.slide_max, 0.010);
 }
@@ -264,7 +264,7 @@ TEST(TrackStageTest, DriftCorrectionsKeepHeldFeetStill) {
   std::printf("drift corrections: %d, %d of them over frames with feet held, %d as plain ramps\n",
               corrected, through_contacts, ramped);
   ASSERT_GE(through_contacts, 1) << "no correction was spread over held feet: nothing tested";
-  // Measured 0.1 mm of sliding and 11.5 mm offset-free (13.9 mm before contacts ended at a 2 cm
+  // Measured 0.5 mm of sliding and 10.0 mm offset-free (13.9 mm before contacts ended at a 2 cm
   // heel rise; the ramp with each held frame re-solved on its own, which the batch solve
   // replaced, gave 5.0 mm of sliding; the batch solve without its body prior, 17.2 mm
   // offset-free, holding feet placed 2 cm off by moving the body).
@@ -283,8 +283,9 @@ TEST(TrackStageTest, MakeHumanWithShapeTarget) {
   const MotionAccuracy acc =
       TrackMakeHuman("track_stage_test_makehuman_target",
                      "targets/universal-male-young-averagemuscle-minweight.target", 120);
-  // The bounds above but the raw MPJPE, printed and not asserted: measured 31.7 mm, of which the
-  // rigs' joint centres hold most; 10.4 mm offset-free, 0.1 mm of sliding in 9 contact frames.
+  // The bounds above but the raw MPJPE, printed and not asserted: measured 34.1 mm, of which the
+  // elbows, fitted 70 mm below this body's, hold most (its upper arm is 0.73 of the template's
+  // proportions); 10.4 mm offset-free, 0.4 mm of sliding in 17 contact frames.
   EXPECT_GE(acc.valid_share, 0.98);
   EXPECT_LE(acc.offset_free, 0.015);
   // 8, not the walk test's 10: since a contact ends once the heel rises 2 cm (contact_lift),
