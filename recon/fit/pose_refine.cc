@@ -463,7 +463,11 @@ class TermResidual final : public ceres::CostFunction {
     set_num_residuals(static_cast<int>(pairs_.size()));
     sqrt_pair_w_.reserve(pairs_.size());
     for (const Pair* p : pairs_) sqrt_pair_w_.push_back(std::sqrt(p->weight));
-    for (int b : blocks_) mutable_parameter_block_sizes()->push_back(layout_.size[b]);
+    for (int b : blocks_) {
+      mutable_parameter_block_sizes()->push_back(layout_.size[b]);
+      block_first_.push_back(layout_.first[b]);
+      block_size_.push_back(layout_.size[b]);
+    }
   }
 
   bool Evaluate(double const* const* /*parameters*/, double* residuals,
@@ -489,17 +493,37 @@ class TermResidual final : public ceres::CostFunction {
       if (jacobians == nullptr) continue;
       const double factor =
           sqrt_w * (root > 1e-150 ? RhoDerivative(s, scale_) * std::abs(e) / root : 1.0);
+      // Per model point: its rows of the cache's Jacobian and the plane normal scaled by the
+      // factor and its barycentric weight.
+      const double* J[3];
+      double g[3][3];
+      int nk = 0;
+      for (int k = 0; k < 3; ++k) {
+        if (slots[k] < 0) continue;
+        J[nk] = cache_->Jacobian(slots[k]);
+        const double f = factor * pair.b[k];
+        g[nk][0] = f * pair.n.x();
+        g[nk][1] = f * pair.n.y();
+        g[nk][2] = f * pair.n.z();
+        ++nk;
+      }
       for (int bi = 0; bi < nb; ++bi) {
         if (jacobians[bi] == nullptr) continue;
-        const int first = layout_.first[blocks_[bi]], size = layout_.size[blocks_[bi]];
+        const int first = block_first_[bi], size = block_size_[bi];
         double* row = jacobians[bi] + static_cast<size_t>(i) * size;
+        if (nk == 1) {
+          const double* Jk = J[0] + first;
+          for (int c = 0; c < size; ++c) {
+            row[c] = g[0][0] * Jk[c] + g[0][1] * Jk[np + c] + g[0][2] * Jk[2 * np + c];
+          }
+          continue;
+        }
         std::fill(row, row + size, 0.0);
-        for (int k = 0; k < 3; ++k) {
-          if (slots[k] < 0) continue;
-          const double* J = cache_->Jacobian(slots[k]) + first;
-          const double f = factor * pair.b[k];
-          const double nx = f * pair.n.x(), ny = f * pair.n.y(), nz = f * pair.n.z();
-          for (int c = 0; c < size; ++c) row[c] += nx * J[c] + ny * J[np + c] + nz * J[2 * np + c];
+        for (int k = 0; k < nk; ++k) {
+          const double* Jk = J[k] + first;
+          for (int c = 0; c < size; ++c) {
+            row[c] += g[k][0] * Jk[c] + g[k][1] * Jk[np + c] + g[k][2] * Jk[2 * np + c];
+          }
         }
       }
     }
@@ -513,7 +537,8 @@ class TermResidual final : public ceres::CostFunction {
   const std::vector<int> blocks_;
   const BlockLayout& layout_;
   const double sqrt_w_;
-  std::vector<double> sqrt_pair_w_;  // per pair: sqrt of its relative weight
+  std::vector<double> sqrt_pair_w_;            // per pair: sqrt of its relative weight
+  std::vector<int> block_first_, block_size_;  // per block: its first parameter and its size
   const double scale_;
   const int num_params_;
 };
