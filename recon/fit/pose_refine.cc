@@ -233,7 +233,6 @@ class PoseCache final : public ceres::EvaluationCallback {
   };
   struct DofColumn {
     int dof, param;
-    bool translation;
   };
 
   void PrepareSlots() {
@@ -246,7 +245,7 @@ class PoseCache final : public ceres::EvaluationCallback {
       for (int d = sk.dof_offset(j); d < sk.dof_offset(j) + sk.dof_count(j); ++d) {
         const int i = layout_.param_of_dof[d];
         if (i < 0 || (layout_.delta_root && layout_.IsRootRotation(d))) continue;
-        columns_.push_back({d, i, false});
+        columns_.push_back({d, i});
       }
     }
     joint_columns_[nj] = static_cast<int>(columns_.size());
@@ -302,12 +301,13 @@ class PoseCache final : public ceres::EvaluationCallback {
     if (layout_.delta_root) root_block = LeftJacobian(RootRotationVector(layout_, x));
     const Vec3 root_origin = state.JointPosition(layout_.root_joint);
     const int n = static_cast<int>(vertices_.size());
-    // The dofs' world axes, once per evaluation.
+    // The dofs' world axes and kinds, once per evaluation.
     axes_.resize(columns_.size());
+    translation_.resize(columns_.size());
     for (size_t c = 0; c < columns_.size(); ++c) {
       const int d = columns_[c].dof;
       axes_[c] = state.dof_axis_in_world.row(d).transpose();
-      columns_[c].translation = state.dof_is_translation[d];
+      translation_[c] = state.dof_is_translation[d];
     }
     joint_origins_.resize(sk.num_joints());
     for (int j = 0; j < sk.num_joints(); ++j) joint_origins_[j] = state.JointPosition(j);
@@ -344,7 +344,7 @@ class PoseCache final : public ceres::EvaluationCallback {
         const Vec3 arm = P - mover.W * joint_origins_[mover.joint];
         for (int c = joint_columns_[mover.joint]; c < joint_columns_[mover.joint + 1]; ++c) {
           const Vec3& axis = axes_[c];
-          const Vec3 col = columns_[c].translation ? Vec3(mover.W * axis) : axis.cross(arm);
+          const Vec3 col = translation_[c] ? Vec3(mover.W * axis) : axis.cross(arm);
           const int i = columns_[c].param;
           for (int r = 0; r < 3; ++r) out[r * np + i] = col[r];
         }
@@ -379,8 +379,9 @@ class PoseCache final : public ceres::EvaluationCallback {
   std::vector<Influence> influences_;
   std::vector<Mover> movers_;
   std::vector<DofColumn> columns_;
-  // Compute(): per column its world axis, per joint its origin.
+  // Compute(): per column its world axis and whether it translates, per joint its origin.
   std::vector<Vec3> axes_;
+  std::vector<char> translation_;
   std::vector<Vec3> joint_origins_;
 };
 
