@@ -280,8 +280,9 @@ class PoseCache final : public ceres::EvaluationCallback {
         }
         ++k_local;
       }
-      for (size_t m = slot_movers_[s]; m < movers_.size(); ++m)
+      for (size_t m = slot_movers_[s]; m < movers_.size(); ++m) {
         mover_of_joint[movers_[m].joint] = -1;
+      }
     }
     slot_influences_[n] = static_cast<int>(influences_.size());
     slot_movers_[n] = static_cast<int>(movers_.size());
