@@ -1115,11 +1115,12 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
     // depth. Whether a vertex is visible (no other part of the body hides it from the camera)
     // is asked only of the vertices that are the nearest to some boundary pixel (below).
     struct Grid {
-      std::vector<int> vertex;             // contour vertices projecting into the image
-      std::vector<Eigen::Vector2d> pixel;  // their projections
-      std::vector<double> distance;        // from the camera centre (m)
-      std::vector<uint8_t> state;          // kUnknown, kVisible or kHidden
-      std::vector<int> start, order;       // cell c holds order[start[c] .. start[c + 1])
+      std::vector<int> vertex;                  // contour vertices projecting into the image
+      std::vector<Eigen::Vector2d> pixel;       // their projections
+      std::vector<double> distance;             // from the camera centre (m)
+      std::vector<uint8_t> state;               // kUnknown, kVisible or kHidden
+      std::vector<int> start, order;            // cell c holds order[start[c] .. start[c + 1])
+      std::vector<Eigen::Vector2d> cell_pixel;  // pixel[order[k]], in cell order
       double cell = 1;
       int gw = 0, gh = 0;
       void CellOf(const Eigen::Vector2d& px, int* cx, int* cy) const {
@@ -1168,6 +1169,8 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       for (size_t k = 0; k < g.vertex.size(); ++k) {
         g.order[fill[cell_index[k]]++] = static_cast<int>(k);
       }
+      g.cell_pixel.resize(g.order.size());
+      for (size_t k = 0; k < g.order.size(); ++k) g.cell_pixel[k] = g.pixel[g.order[k]];
     }
 
     // Every boundary pixel of every view: the nearest visible contour vertex in the cells
@@ -1206,11 +1209,12 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
         for (int y = std::max(cy - 1, 0); y <= std::min(cy + 1, g.gh - 1); ++y) {
           for (int x = std::max(cx - 1, 0); x <= std::min(cx + 1, g.gw - 1); ++x) {
             const int cell = y * g.gw + x;
+            // The cell's pixels are read in order; a vertex's state only once it is near.
             for (int k = g.start[cell]; k < g.start[cell + 1]; ++k) {
+              const double d2 = (g.cell_pixel[k] - px).squaredNorm();
+              if (!(d2 < few_d2[kAsk - 1])) continue;
               const int candidate = g.order[k];
               if (g.state[candidate] == kHidden) continue;
-              const double d2 = (g.pixel[candidate] - px).squaredNorm();
-              if (!(d2 < few_d2[kAsk - 1])) continue;
               int at = kAsk - 1;
               for (; at > 0 && d2 < few_d2[at - 1]; --at) {
                 few_d2[at] = few_d2[at - 1];
