@@ -1114,18 +1114,34 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
     // Per view, a grid of the contour vertices' pixels, cells as large as max_d at the nearest
     // depth. Whether a vertex is visible (no other part of the body hides it from the camera)
     // is asked only of the vertices that are the nearest to some boundary pixel (below).
+    constexpr int kSplit = 3;
     struct Grid {
-      std::vector<int> vertex;                  // contour vertices projecting into the image
-      std::vector<Eigen::Vector2d> pixel;       // their projections
-      std::vector<double> distance;             // from the camera centre (m)
-      std::vector<uint8_t> state;               // kUnknown, kVisible or kHidden
-      std::vector<int> start, order;            // cell c holds order[start[c] .. start[c + 1])
-      std::vector<Eigen::Vector2d> cell_pixel;  // pixel[order[k]], in cell order
+      std::vector<int> vertex;             // contour vertices projecting into the image
+      std::vector<Eigen::Vector2d> pixel;  // their projections
+      std::vector<double> distance;        // from the camera centre (m)
+      std::vector<uint8_t> state;          // kUnknown, kVisible or kHidden
+      // Cells of `cell` pixels, gw by gh, each split into kSplit by kSplit sub-cells; sub-cell
+      // (fx, fy) of the fw = kSplit gw by fh = kSplit gh holds order[start[c] .. start[c + 1]),
+      // c = fy fw + fx, and cell_pixel holds pixel[order[k]] in that order.
+      std::vector<int> start, order;
+      std::vector<Eigen::Vector2d> cell_pixel;
       double cell = 1;
-      int gw = 0, gh = 0;
+      int gw = 0, gh = 0, fw = 0, fh = 0;
       void CellOf(const Eigen::Vector2d& px, int* cx, int* cy) const {
         *cx = std::clamp(static_cast<int>(std::floor((px.x() + 0.5) / cell)), 0, gw - 1);
         *cy = std::clamp(static_cast<int>(std::floor((px.y() + 0.5) / cell)), 0, gh - 1);
+      }
+      // The sub-cell, within the cell CellOf gives.
+      void SubCellOf(const Eigen::Vector2d& px, int* fx, int* fy) const {
+        int cx, cy;
+        CellOf(px, &cx, &cy);
+        const double sub = cell / kSplit;
+        const int sx = std::clamp(static_cast<int>(std::floor((px.x() + 0.5 - cx * cell) / sub)), 0,
+                                  kSplit - 1);
+        const int sy = std::clamp(static_cast<int>(std::floor((px.y() + 0.5 - cy * cell) / sub)), 0,
+                                  kSplit - 1);
+        *fx = kSplit * cx + sx;
+        *fy = kSplit * cy + sy;
       }
     };
     constexpr uint8_t kUnknown = 0, kVisible = 1, kHidden = 2;
@@ -1155,15 +1171,17 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       g.cell = std::clamp(f * max_d / min_depth[c], 4.0, 256.0);
       g.gw = static_cast<int>(std::ceil((cam.width + 1) / g.cell)) + 1;
       g.gh = static_cast<int>(std::ceil((cam.height + 1) / g.cell)) + 1;
-      g.start.assign(g.gw * g.gh + 1, 0);
+      g.fw = kSplit * g.gw;
+      g.fh = kSplit * g.gh;
+      g.start.assign(g.fw * g.fh + 1, 0);
       std::vector<int> cell_index(g.vertex.size());
       for (size_t k = 0; k < g.vertex.size(); ++k) {
-        int cx, cy;
-        g.CellOf(g.pixel[k], &cx, &cy);
-        cell_index[k] = cy * g.gw + cx;
+        int fx, fy;
+        g.SubCellOf(g.pixel[k], &fx, &fy);
+        cell_index[k] = fy * g.fw + fx;
         ++g.start[cell_index[k] + 1];
       }
-      for (int i = 0; i < g.gw * g.gh; ++i) g.start[i + 1] += g.start[i];
+      for (int i = 0; i < g.fw * g.fh; ++i) g.start[i + 1] += g.start[i];
       std::vector<int> fill(g.start.begin(), g.start.end() - 1);
       g.order.resize(g.vertex.size());
       for (size_t k = 0; k < g.vertex.size(); ++k) {
@@ -1201,27 +1219,51 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
         const Eigen::Vector2d& px = data.views[c].pixels[i];
         int cx, cy;
         g.CellOf(px, &cx, &cy);
-        // The kAsk nearest, ascending (ties: the first met).
+        // The kAsk nearest in the 3 x 3 cells around px's cell, ascending: the sub-cells in
+        // rings around px's, until a ring lies farther than the kAsk-th found (ties: the first
+        // met).
         std::array<int, kAsk>& few = nearest_few[r];
         std::array<double, kAsk> few_d2;
         few.fill(-1);
         few_d2.fill(std::numeric_limits<double>::infinity());
-        for (int y = std::max(cy - 1, 0); y <= std::min(cy + 1, g.gh - 1); ++y) {
-          for (int x = std::max(cx - 1, 0); x <= std::min(cx + 1, g.gw - 1); ++x) {
-            const int cell = y * g.gw + x;
-            // The cell's pixels are read in order; a vertex's state only once it is near.
-            for (int k = g.start[cell]; k < g.start[cell + 1]; ++k) {
-              const double d2 = (g.cell_pixel[k] - px).squaredNorm();
-              if (!(d2 < few_d2[kAsk - 1])) continue;
-              const int candidate = g.order[k];
-              if (g.state[candidate] == kHidden) continue;
-              int at = kAsk - 1;
-              for (; at > 0 && d2 < few_d2[at - 1]; --at) {
-                few_d2[at] = few_d2[at - 1];
-                few[at] = few[at - 1];
+        const int x_lo = kSplit * std::max(cx - 1, 0);
+        const int x_hi = kSplit * (std::min(cx + 1, g.gw - 1) + 1) - 1;
+        const int y_lo = kSplit * std::max(cy - 1, 0);
+        const int y_hi = kSplit * (std::min(cy + 1, g.gh - 1) + 1) - 1;
+        int fx0, fy0;
+        g.SubCellOf(px, &fx0, &fy0);
+        const int rings = std::max({fx0 - x_lo, x_hi - fx0, fy0 - y_lo, y_hi - fy0});
+        const double sub = g.cell / kSplit;
+        auto visit = [&](int x, int y) {
+          const int cell = y * g.fw + x;
+          // The cell's pixels are read in order; a vertex's state only once it is near.
+          for (int k = g.start[cell]; k < g.start[cell + 1]; ++k) {
+            const double d2 = (g.cell_pixel[k] - px).squaredNorm();
+            if (!(d2 < few_d2[kAsk - 1])) continue;
+            const int candidate = g.order[k];
+            if (g.state[candidate] == kHidden) continue;
+            int at = kAsk - 1;
+            for (; at > 0 && d2 < few_d2[at - 1]; --at) {
+              few_d2[at] = few_d2[at - 1];
+              few[at] = few[at - 1];
+            }
+            few_d2[at] = d2;
+            few[at] = candidate;
+          }
+        };
+        for (int ring = 0; ring <= rings; ++ring) {
+          // Every pixel of a sub-cell `ring` away is at least (ring - 1) sub-cells from px (less
+          // a margin for the rounding of the cells' bounds).
+          const double reach = std::max(0.0, (ring - 1) * sub - 1e-6);
+          if (ring >= 2 && few_d2[kAsk - 1] <= reach * reach) break;
+          for (int y = std::max(fy0 - ring, y_lo); y <= std::min(fy0 + ring, y_hi); ++y) {
+            if (y == fy0 - ring || y == fy0 + ring) {
+              for (int x = std::max(fx0 - ring, x_lo); x <= std::min(fx0 + ring, x_hi); ++x) {
+                visit(x, y);
               }
-              few_d2[at] = d2;
-              few[at] = candidate;
+            } else {
+              if (fx0 - ring >= x_lo) visit(fx0 - ring, y);
+              if (ring > 0 && fx0 + ring <= x_hi) visit(fx0 + ring, y);
             }
           }
         }
