@@ -384,6 +384,12 @@ Status PoseInitOptions::Validate() const {
   }
   if (refine_candidates < 1) return InvalidArgument("pose init: refine_candidates must be >= 1");
   if (final_candidates < 1) return InvalidArgument("pose init: final_candidates must be >= 1");
+  if (!(finalist_cost_ratio >= 1 && std::isfinite(finalist_cost_ratio))) {
+    return InvalidArgument("pose init: finalist_cost_ratio must be finite and >= 1");
+  }
+  if (!(duplicate_distance >= 0 && duplicate_distance < 1)) {
+    return InvalidArgument("pose init: duplicate_distance must be in [0, 1) m");
+  }
   if (!(extremity_radius > 0 && extremity_radius < 10)) {
     return InvalidArgument("pose init: extremity_radius must be in (0, 10) m");
   }
@@ -520,6 +526,7 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
   const Vec3 centre = hull.V.colwise().mean().transpose();
   const double floor_z = lo.z();
 
+  const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
   // Hypotheses: the library at every heading, and inverse kinematics from the extremities.
   std::vector<Candidate> candidates;
   for (int h = 0; h < options.headings; ++h) {
@@ -616,15 +623,27 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
           labellings.push_back(std::move(l));
         }
       }
+      // The rest pose stood on the floor at each heading: the inverse kinematics' start.
+      std::vector<Eigen::VectorXd> rest_at(options.headings);
+      for (int h = 0; h < options.headings; ++h) {
+        rest_at[h] = model.RestPose();
+        rest_at[h][yaw] = 2 * kPi * h / options.headings;
+        StandOn(model, centre, floor_z, &rest_at[h]);
+      }
+      // The solves, collected first and run in parallel: a candidate's start and targets.
+      struct IkJob {
+        size_t candidate = 0;
+        Eigen::VectorXd q0;
+        std::vector<PointTarget> targets;
+      };
+      std::vector<IkJob> jobs;
       for (size_t li = 0; li < labellings.size(); ++li) {
         const Labelling& l = labellings[li];
         for (int h = 0; h < options.headings; ++h) {
           const double heading = 2 * kPi * h / options.headings;
           // The subject's left at this heading (the rest pose's left is +X).
           const Vec3 left_axis(std::cos(heading), std::sin(heading), 0);
-          Eigen::VectorXd q0 = model.RestPose();
-          q0[yaw] = heading;
-          StandOn(model, centre, floor_z, &q0);
+          const Eigen::VectorXd& q0 = rest_at[h];
           std::vector<PointTarget> targets;
           bool raised[2] = {false, false};
           PointTarget t;
@@ -673,7 +692,7 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
           Candidate c;
           c.h.source = "extremities:" + std::to_string(li);
           c.h.heading = heading;
-          c.h.q = SolveIk(skeleton, q0, targets, 40);
+          jobs.push_back({candidates.size(), q0, targets});
           candidates.push_back(std::move(c));
           // A raised foot's toe does not tell a raised knee (thigh forwards, shank down) from
           // a kick (the leg straight): solved from a straight leg the knee stays straight, so
@@ -689,15 +708,18 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
             Candidate b;
             b.h.source = "extremities:" + std::to_string(li) + " knee up";
             b.h.heading = heading;
-            b.h.q = SolveIk(skeleton, bent, targets, 40);
+            jobs.push_back({candidates.size(), std::move(bent), targets});
             candidates.push_back(std::move(b));
           }
         }
       }
+#pragma omp parallel for num_threads(threads) schedule(dynamic)
+      for (int j = 0; j < static_cast<int>(jobs.size()); ++j) {
+        candidates[jobs[j].candidate].h.q = SolveIk(skeleton, jobs[j].q0, jobs[j].targets, 40);
+      }
     }
   }
 
-  const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
   const SearchCost cost_of(model, *data.target);
   // Score every hypothesis.
 #pragma omp parallel for num_threads(threads) schedule(dynamic)
@@ -738,23 +760,66 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
   result.hypotheses_refined = brief_count;
   std::sort(candidates.begin(), candidates.begin() + brief_count, by_cost);
 
-  // Full refinement of the finalists and of their mirror images.
-  std::vector<Candidate> finalists;
+  // The finalists and their mirror images, all refined fully; or, when screen_finalists, the
+  // mirrors refined as briefly as the finalists were, and only those whose brief cost is within
+  // finalist_cost_ratio of the best one's refined fully, each once: a pose whose joints all lie
+  // within duplicate_distance of a better one's (two hypotheses that converged to one pose, or
+  // the mirror of a symmetric pose) is the same start.
+  std::vector<Candidate> pool;
   const int final_count = std::min(options.final_candidates, brief_count);
   for (int i = 0; i < final_count; ++i) {
-    finalists.push_back(candidates[i]);
+    pool.push_back(candidates[i]);
     if (options.check_mirror) {
       Candidate m = candidates[i];
       m.h.source = "mirror of " + candidates[i].h.source;
       m.h.q = ClampToLimits(skeleton, MirrorPose(skeleton, candidates[i].h.q));
       m.h.initial_cost = cost_of(m.h.q);
-      finalists.push_back(std::move(m));
+      m.refined = false;
+      pool.push_back(std::move(m));
+    }
+  }
+  std::vector<Candidate> finalists;
+  if (!options.screen_finalists) {
+    finalists = std::move(pool);
+  } else {
+    errors.assign(pool.size(), Status::Ok());
+#pragma omp parallel for num_threads(threads) schedule(dynamic)
+    for (int i = 0; i < static_cast<int>(pool.size()); ++i) {
+      if (pool[i].refined) continue;
+      PoseRefiner& refiner = *refiners[omp_get_thread_num()];
+      auto refined = refiner.Refine(pool[i].h.q, fit, brief);
+      if (!refined.ok()) {
+        errors[i] = refined.status();
+        continue;
+      }
+      pool[i].h.q = refined->q;
+      pool[i].h.cost = cost_of(refined->q);
+      pool[i].refined = true;
+    }
+    for (const Status& s : errors) MOCAP_RETURN_IF_ERROR(s.WithContext("pose init"));
+    result.hypotheses_refined += static_cast<int>(pool.size()) - final_count;
+    std::stable_sort(pool.begin(), pool.end(), by_cost);
+    std::vector<Points3> kept_joints;
+    for (Candidate& c : pool) {
+      if (c.h.cost > options.finalist_cost_ratio * pool.front().h.cost) break;
+      const Points3 joints = ForwardKinematics(skeleton, c.h.q).JointPositions();
+      bool duplicate = false;
+      for (const Points3& k : kept_joints) {
+        if ((joints - k).rowwise().norm().maxCoeff() < options.duplicate_distance) {
+          duplicate = true;
+          break;
+        }
+      }
+      if (duplicate) continue;
+      kept_joints.push_back(joints);
+      finalists.push_back(std::move(c));
     }
   }
   std::vector<PoseRefineResult> refinements(finalists.size());
   errors.assign(finalists.size(), Status::Ok());
   PoseRefineOptions full = options.full;
-  full.threads = 1;
+  // One finalist alone has every thread for its correspondence searches.
+  full.threads = finalists.size() == 1 ? threads : 1;
 #pragma omp parallel for num_threads(threads) schedule(dynamic)
   for (int i = 0; i < static_cast<int>(finalists.size()); ++i) {
     PoseRefiner& refiner = *refiners[omp_get_thread_num()];

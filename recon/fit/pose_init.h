@@ -16,10 +16,11 @@
 //    solved with its knee bent. All are scored by silhouette agreement
 //    (fit/silhouette_score.h: IoU and contour distance at the search resolution), in parallel.
 // 4. Search: the best `refine_candidates` are refined (fit/pose_refine.h: hull and silhouette
-//    terms) briefly, rescored, and the best `final_candidates` refined fully. Each finalist is
-//    checked against its mirror image (left and right swapped: a body seen from behind with its
-//    sides swapped casts nearly the same silhouettes), refined the same way; the pose with the
-//    lowest silhouette cost wins.
+//    terms) briefly and rescored. The best `final_candidates` are checked against their mirror
+//    images (left and right swapped: a body seen from behind with its sides swapped casts
+//    nearly the same silhouettes), and all are refined fully (or, screened, only those that
+//    score nearly as well as the best after a brief refinement and are not the same pose as a
+//    better one); the pose with the lowest silhouette cost wins.
 // 5. Limbs: the winner can still be wrong in one limb further from its place than the
 //    refinement's correspondences reach (an arm raised where the hypothesis had it down, a
 //    leg raised on the wrong side). Both sides' legs, then both arms, are tried swapped; then
@@ -45,8 +46,17 @@ namespace mocap {
 
 struct PoseInitOptions {
   int headings = 12;  // root headings tried, evenly over the full turn, in [1, 360]; default 12
-  int refine_candidates = 6;    // hypotheses refined briefly after scoring, >= 1; default 6
-  int final_candidates = 2;     // of those, refined fully and mirror-checked, >= 1; default 2
+  int refine_candidates = 6;  // hypotheses refined briefly after scoring, >= 1; default 6
+  int final_candidates = 2;   // of those, mirror-checked and refined fully, >= 1; default 2
+  // Screening, default false (every finalist and mirror image is refined fully): the mirror
+  // images are first refined briefly, and a finalist or mirror image is refined fully only when
+  // its brief cost is at most finalist_cost_ratio (>= 1, default 1.5) times the best one's, and
+  // some joint lies further than duplicate_distance (m, in [0, 1), default 0.03) from where it
+  // is in every better one. Fewer full refinements, for callers that run many searches and
+  // have a pose of their own to compare with (tracking's key frames).
+  bool screen_finalists = false;
+  double finalist_cost_ratio = 1.5;
+  double duplicate_distance = 0.03;
   bool use_extremities = true;  // add inverse-kinematics hypotheses from the hull's extremities
   bool check_mirror = true;     // compare each finalist with its mirror image, default true
   // 5. Limbs: search each arm and leg of the winning pose over a grid of its own (and both

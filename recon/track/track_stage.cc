@@ -164,6 +164,11 @@ TrackStageOptions::TrackStageOptions() {
   // accuracy benchmark only the two MakeHuman 131_01 clips changed, one 3.0 mm worse without it
   // and the other 3.4 mm better.
   init.search_limbs = false;
+  // Of the finalists and their mirror images, only those that score nearly as well as the best
+  // after a brief refinement, and are not the same pose as a better one, are refined fully:
+  // mostly one instead of four (fit_benchmark's BM_KeyFramePose: 362 ms a key frame against
+  // 558).
+  init.screen_finalists = true;
 }
 
 Status TrackStageOptions::Validate() const {
@@ -346,13 +351,17 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   auto overlap = [&](const FrameData& f, const Eigen::VectorXd& q) {
     return ScoreMeshOverlap(*f.target, body.PosedMesh(q), ScoreResolution::kFull);
   };
-  // The global fit of one frame (recon/fit/pose_init.h).
-  auto from_nothing = [&](const FrameData& f) -> Result<PoseInitResult> {
+  // The global fit of one frame (recon/fit/pose_init.h). Its finalists are screened only where
+  // a tracked pose competes with the result (init.screen_finalists); a frame with nothing to
+  // track from (the first, or after a lost one) takes the result as it is, from the full search.
+  PoseInitOptions init_alone = init;
+  init_alone.screen_finalists = false;
+  auto from_nothing = [&](const FrameData& f, bool tracked) -> Result<PoseInitResult> {
     PoseInitData data;
     data.hull = &f.hull.mesh;
     data.hull_caster = f.caster.get();
     data.target = f.target.get();
-    return InitialisePose(body, data, init);
+    return InitialisePose(body, data, tracked ? init : init_alone);
   };
 
   report.frames.resize(n);
@@ -590,7 +599,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
         candidate = it->second;
         cs = score(f, candidate);
       } else {
-        auto found = from_nothing(f);
+        auto found = from_nothing(f, tracked);
         if (found.ok()) {
           candidate = found->q;
           cs = found->score;

@@ -47,7 +47,8 @@ struct TrackStageOptions {
   // working volume: chosen as the hull stage does.
   VisualHullOptions hull;
   PoseRefineOptions refine;  // the per-frame solve (tracking defaults, see the constructor)
-  // Re-initialisation and key frames (12 headings, no limb search by default, see the constructor).
+  // Re-initialisation and key frames (12 headings, no limb search; the finalists screened at key
+  // frames, where the tracked pose competes; see the constructor).
   PoseInitOptions init;
   // Frames between key frames re-fitted from scratch, >= 2, or 0 for none; default 60.
   int key_frame_interval = 60;

@@ -152,16 +152,35 @@ TEST_F(PoseInitTest, MirrorPoseIsAnInvolutionAndMirrorsTheJoints) {
 
 // Runs `trials` random placements (x, y within 0.5 m of the centre, any heading, a random frame of
 // the motion) seen by `cameras`; returns how many were found within `tolerance` (m, mean joint
-// error).
+// error), searching with `options`; adds the full refinements run to *full_refinements when
+// given.
 int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& poses,
                    const std::vector<Camera>& cameras, int trials, double tolerance, uint32_t seed,
-                   const char* label);
+                   const char* label, const PoseInitOptions& options = PoseInitOptions(),
+                   int* full_refinements = nullptr);
 
 TEST_F(PoseInitTest, FindsThePoseFromRandomPlacementsAndHeadings) {
   // The requirement: from 20 random placements and headings, at least 19 converge. The same body
   // as the one rendered: a found pose is within a few millimetres at every joint; 25 mm (the
   // fitting requirement for other subjects) marks convergence.
   EXPECT_GE(CountConverged(*body_, *poses_, *cameras_, 20, 0.025, 11, "8 views"), 19);
+}
+
+TEST_F(PoseInitTest, ScreenedFinalistsFindThePoseWithFewerFullRefinements) {
+  // Tracking's key frames: no limb search, and only the finalists and mirror images that score
+  // nearly as well as the best after a brief refinement refined fully, each pose once. They must
+  // converge as the full search does (at least 9 of 10 placements), with fewer than the four
+  // full refinements (two finalists and their mirrors) the full search runs at every frame.
+  PoseInitOptions options;
+  options.search_limbs = false;
+  options.screen_finalists = true;
+  int full = 0;
+  const int trials = 10;
+  EXPECT_GE(
+      CountConverged(*body_, *poses_, *cameras_, trials, 0.025, 29, "screened", options, &full), 9);
+  std::printf("screened: %d full refinements in %d frames\n", full, trials);
+  EXPECT_GE(full, trials);
+  EXPECT_LT(full, 4 * trials * 3 / 4);
 }
 
 TEST_F(PoseInitTest, FourViewsInsteadOfEight) {
@@ -173,7 +192,7 @@ TEST_F(PoseInitTest, FourViewsInsteadOfEight) {
 
 int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& poses,
                    const std::vector<Camera>& cameras, int trials, double tolerance, uint32_t seed,
-                   const char* label) {
+                   const char* label, const PoseInitOptions& options, int* full_refinements) {
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> place(-0.5, 0.5), turn(-kPi, kPi);
   std::uniform_int_distribution<int> pick(0, static_cast<int>(poses.size()) - 1);
@@ -190,11 +209,12 @@ int CountConverged(const BodyModel& body, const std::vector<Eigen::VectorXd>& po
       ADD_FAILURE() << "no hull";
       continue;
     }
-    auto found = InitialisePose(body, frame.Data());
+    auto found = InitialisePose(body, frame.Data(), options);
     if (!found.ok()) {
       ADD_FAILURE() << found.status().ToString();
       continue;
     }
+    if (full_refinements != nullptr) *full_refinements += static_cast<int>(found->finalists.size());
     const double error = PoseInitTest::JointError(found->q, truth);
     total_seconds += found->seconds;
     total_error += error;

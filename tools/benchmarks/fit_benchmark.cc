@@ -30,6 +30,7 @@
 #include "recon/raycast/ray_caster.h"
 #include "recon/synth/procedural_motion.h"
 #include "recon/synth/renderer.h"
+#include "recon/track/track_stage.h"
 
 #include "tools/benchmarks/benchmark_support.h"
 
@@ -219,6 +220,26 @@ void BM_PoseFromNothing(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_PoseFromNothing)->Unit(benchmark::kSecond)->UseRealTime()->Iterations(3);
+
+// A tracking key frame's pose from nothing (the track stage's options: no limb search), with
+// the subject's own body, over the 10 frames in turn. Its time is what a key frame adds to
+// tracking (track_benchmark's key_frame_ms spreads it over the frames).
+void BM_KeyFramePose(benchmark::State& state) {
+  FitScene& f = GetFitScene();
+  const PoseInitOptions options = TrackStageOptions().init;
+  int k = 0;
+  for (auto _ : state) {
+    PoseInitData data;
+    data.hull = &f.hulls[k].mesh;
+    data.hull_caster = f.casters[k].get();
+    data.target = &f.targets[k];
+    auto r = InitialisePose(f.subject, data, options);
+    if (!r.ok()) Die(r.status());
+    benchmark::DoNotOptimize(r->q);
+    k = (k + 1) % static_cast<int>(f.hulls.size());
+  }
+}
+BENCHMARK(BM_KeyFramePose)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(10);
 
 // The shape over 10 frames from their poses found from nothing.
 void BM_Personalise(benchmark::State& state) {
