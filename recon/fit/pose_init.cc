@@ -497,6 +497,7 @@ PoseFitData MakePoseFitData(const TriMesh* hull, const RayCaster* hull_caster,
   for (int v = 0; v < target.num_views(); ++v) {
     fit.silhouettes.push_back({target.camera(v), target.BoundaryPixels(v)});
   }
+  fit.geometry = PrepareFitGeometry(fit);
   return fit;
 }
 

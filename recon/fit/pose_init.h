@@ -106,7 +106,8 @@ struct PoseInitData {
 };
 
 // The refinement's data for one frame: its hull and caster, and the rays through the boundary
-// pixels of each of the target's views (pointers borrowed, as in PoseFitData).
+// pixels of each of the target's views (pointers borrowed, as in PoseFitData), with their
+// geometry prepared (PrepareFitGeometry) for every refinement against them.
 PoseFitData MakePoseFitData(const TriMesh* hull, const RayCaster* hull_caster,
                             const SilhouetteTarget& target);
 

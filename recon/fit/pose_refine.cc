@@ -714,15 +714,16 @@ struct Correspondences {
 struct PreparedData {
   const TriMesh* hull = nullptr;
   const RayCaster* hull_caster = nullptr;
-  Points3 hull_face_normals;    // #F by 3
-  Points3 hull_vertex_normals;  // #V by 3
+  std::shared_ptr<const FitGeometry> geometry;   // the hull's normals, the rays' directions
+  const Points3* hull_face_normals = nullptr;    // #F by 3, in *geometry
+  const Points3* hull_vertex_normals = nullptr;  // #V by 3, in *geometry
   std::vector<PointAnchor> anchors;
   const std::vector<SurfaceConstraint>* image_motion = nullptr;
   struct View {
     const Camera* camera = nullptr;
     Vec3 centre = Vec3::Zero();
-    std::vector<Vec3> directions;  // unit, per boundary pixel
-    std::vector<Eigen::Vector2d> pixels;
+    const std::vector<Vec3>* directions = nullptr;         // unit, per boundary pixel, in *geometry
+    const std::vector<Eigen::Vector2d>* pixels = nullptr;  // the data's boundary pixels
   };
   std::vector<View> views;
 };
@@ -810,6 +811,50 @@ std::vector<Pair> SurfacePairs(const std::vector<SurfaceConstraint>& constraints
 }
 
 }  // namespace
+
+std::shared_ptr<const FitGeometry> PrepareFitGeometry(const PoseFitData& data) {
+  auto g = std::make_shared<FitGeometry>();
+  g->hull = data.hull;
+  if (data.hull != nullptr) {
+    const TriMesh& h = *data.hull;
+    g->hull_face_normals.resize(h.num_faces(), 3);
+    for (int f = 0; f < h.num_faces(); ++f) g->hull_face_normals.row(f) = FaceNormal(h.V, h.F, f);
+    g->hull_vertex_normals = VertexNormals(h);
+  }
+  for (const SilhouetteRays& s : data.silhouettes) {
+    g->centres.push_back(s.camera.Centre());
+    g->pixels.push_back(s.boundary_pixels);
+    std::vector<Vec3>& directions = g->directions.emplace_back(s.boundary_pixels.size());
+    for (size_t k = 0; k < s.boundary_pixels.size(); ++k) {
+      Vec3 origin;
+      s.camera.PixelRay(s.boundary_pixels[k], &origin, &directions[k]);
+    }
+  }
+  return g;
+}
+
+Status FitGeometry::Matches(const PoseFitData& data) const {
+  const auto differs = [](const std::string& what) {
+    return InvalidArgument("data: geometry was prepared for other data (" + what + ")");
+  };
+  if (hull != data.hull) return differs("another hull");
+  if (hull != nullptr && (hull_face_normals.rows() != hull->num_faces() ||
+                          hull_vertex_normals.rows() != hull->num_vertices())) {
+    return differs("the hull's faces or vertices changed");
+  }
+  if (directions.size() != data.silhouettes.size()) {
+    return differs(std::to_string(directions.size()) + " views, the data have " +
+                   std::to_string(data.silhouettes.size()));
+  }
+  for (size_t v = 0; v < directions.size(); ++v) {
+    const SilhouetteRays& s = data.silhouettes[v];
+    if (pixels[v] != s.boundary_pixels || centres[v] != s.camera.Centre()) {
+      return differs("view " + std::to_string(v) + " (camera '" + s.camera.name +
+                     "'): another camera or other boundary pixels");
+    }
+  }
+  return Status::Ok();
+}
 
 struct PoseRefiner::Impl {
   BodyModel model;
@@ -978,23 +1023,23 @@ Result<PreparedData> PoseRefiner::Impl::Prepare(const PoseFitData& data) const {
   p.hull_caster = data.hull_caster;
   p.anchors = data.anchors;
   p.image_motion = &data.image_motion;
-  if (data.hull != nullptr) {
-    const TriMesh& h = *data.hull;
-    p.hull_face_normals.resize(h.num_faces(), 3);
-    for (int f = 0; f < h.num_faces(); ++f) p.hull_face_normals.row(f) = FaceNormal(h.V, h.F, f);
-    p.hull_vertex_normals = VertexNormals(h);
+  if (data.geometry != nullptr) {
+    MOCAP_RETURN_IF_ERROR(data.geometry->Matches(data));
+    p.geometry = data.geometry;
+  } else {
+    p.geometry = PrepareFitGeometry(data);
   }
-  for (const SilhouetteRays& s : data.silhouettes) {
+  const FitGeometry& g = *p.geometry;
+  p.hull_face_normals = &g.hull_face_normals;
+  p.hull_vertex_normals = &g.hull_vertex_normals;
+  for (size_t v = 0; v < data.silhouettes.size(); ++v) {
+    const SilhouetteRays& s = data.silhouettes[v];
     PreparedData::View view;
     view.camera = &s.camera;
-    view.centre = s.camera.Centre();
-    view.pixels = s.boundary_pixels;
-    view.directions.resize(s.boundary_pixels.size());
-    for (size_t k = 0; k < s.boundary_pixels.size(); ++k) {
-      Vec3 origin;
-      s.camera.PixelRay(s.boundary_pixels[k], &origin, &view.directions[k]);
-    }
-    p.views.push_back(std::move(view));
+    view.centre = g.centres[v];
+    view.pixels = &s.boundary_pixels;
+    view.directions = &g.directions[v];
+    p.views.push_back(view);
   }
   return p;
 }
@@ -1045,7 +1090,7 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       for (int k = 0; k < 2; ++k) {
         const RayHit& h = hits[2 * s + k];
         if (!h.hit() || h.t >= best_t) continue;
-        const Vec3 nh = data.hull_face_normals.row(h.face).transpose();
+        const Vec3 nh = data.hull_face_normals->row(h.face).transpose();
         if (nh.dot(nv) < min_cos) continue;
         best_t = h.t;
         point = p + (k == 0 ? 1.0 : -1.0) * h.t * nv;
@@ -1054,7 +1099,7 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       if (!std::isfinite(best_t)) {
         const ClosestPoint c = ClosestInTwoSteps(*data.hull_caster, p, max_d);
         if (c.face < 0) continue;
-        const Vec3 nh = data.hull_face_normals.row(c.face).transpose();
+        const Vec3 nh = data.hull_face_normals->row(c.face).transpose();
         if (nh.dot(nv) < min_cos) continue;
         point = c.point;
         normal = nh;
@@ -1086,7 +1131,7 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       const ClosestPoint c = ClosestInTwoSteps(*posed_caster, h, max_d);
       if (c.face < 0) continue;
       const Vec3 nf = FaceNormal(posed.V, posed.F, c.face);
-      if (nf.dot(data.hull_vertex_normals.row(hv).transpose()) < min_cos) continue;
+      if (nf.dot(data.hull_vertex_normals->row(hv).transpose()) < min_cos) continue;
       Pair& pair = found[s];
       // The model point moves as the triangle's vertex of largest barycentric weight: its
       // residual n . (p_v - h) equals n . (c - h) (both lie in the triangle's plane) and its
@@ -1200,7 +1245,7 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
     std::vector<std::pair<int, int>> rays_of_views;  // (view, pixel index)
     for (int c = 0; c < num_views; ++c) {
       if (grids[c].vertex.empty()) continue;
-      for (int i = 0; i < static_cast<int>(data.views[c].pixels.size()); ++i) {
+      for (int i = 0; i < static_cast<int>(data.views[c].pixels->size()); ++i) {
         rays_of_views.emplace_back(c, i);
       }
     }
@@ -1216,7 +1261,7 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
         const int r = open[o];
         const auto [c, i] = rays_of_views[r];
         const Grid& g = grids[c];
-        const Eigen::Vector2d& px = data.views[c].pixels[i];
+        const Eigen::Vector2d& px = (*data.views[c].pixels)[i];
         int cx, cy;
         g.CellOf(px, &cx, &cy);
         // The kAsk nearest in the 3 x 3 cells around px's cell, ascending: the sub-cells in
@@ -1319,7 +1364,7 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
       if (best < 0) continue;
       const int v = g.vertex[best];
       const Vec3 p = posed.V.row(v).transpose();
-      const Vec3& d = view.directions[i];
+      const Vec3& d = (*view.directions)[i];
       const Vec3 rel = p - view.centre;
       if ((rel - rel.dot(d) * d).norm() > max_d) continue;
       const Vec3 nvtx = N.row(v).transpose();

@@ -96,6 +96,25 @@ struct SurfaceConstraint {
   double weight = 1;                                  // relative weight in the term, > 0
 };
 
+struct PoseFitData;
+
+// What of a frame's data no pose changes: the hull's face and vertex normals, and per view the
+// camera centre and the unit directions of the rays through the boundary pixels. Refine finds
+// them at each call unless the data carry them (PoseFitData::geometry); a caller that refines
+// one frame several times (the pose search's hypotheses, tracking's solves) prepares them once.
+struct FitGeometry {
+  const TriMesh* hull = nullptr;                     // the hull they were found for
+  Points3 hull_face_normals;                         // #F by 3
+  Points3 hull_vertex_normals;                       // #V by 3
+  std::vector<Vec3> centres;                         // per view
+  std::vector<std::vector<Eigen::Vector2d>> pixels;  // per view: the boundary pixels
+  std::vector<std::vector<Vec3>> directions;         // per view, per boundary pixel
+  // OK when prepared from data's hull and silhouettes (the same hull with as many faces and
+  // vertices, as many views with the same camera centres and the same boundary pixels); else an
+  // error saying what differs.
+  Status Matches(const PoseFitData& data) const;
+};
+
 // One frame's data. Pointers are borrowed and must outlive the call.
 struct PoseFitData {
   const TriMesh* hull = nullptr;            // the frame's visual hull (may be null)
@@ -107,7 +126,12 @@ struct PoseFitData {
   // Image-motion constraints (may be empty), fixed for the call: Refine does not re-find them
   // per pass.
   std::vector<SurfaceConstraint> image_motion;
+  // Optional: PrepareFitGeometry(*this), shared by the calls that refine against this frame.
+  std::shared_ptr<const FitGeometry> geometry;
 };
+
+// The geometry of data's hull and silhouettes (see FitGeometry).
+std::shared_ptr<const FitGeometry> PrepareFitGeometry(const PoseFitData& data);
 
 struct PoseRefineOptions {
   int outer_iterations = 6;           // correspondence passes, >= 1; default 6

@@ -215,6 +215,40 @@ TEST(RefinePose, RecoversPerturbedPoses) {
   }
 }
 
+// Prepared geometry (the hull's normals, the boundary pixels' rays, found once for a frame)
+// gives the same refinement as data without it; geometry prepared for other data is an error,
+// not a refinement against the wrong rays.
+TEST(RefinePose, PreparedGeometryGivesTheSameResultAndMustMatchItsData) {
+  const Scene& s = GetScene();
+  ASSERT_TRUE(s.ok);
+  const PoseFitData plain = SceneData(s);
+  PoseFitData prepared = plain;
+  prepared.geometry = PrepareFitGeometry(prepared);
+  const Eigen::VectorXd q0 = Perturb(s.body.skeleton, s.truth, 4);
+  PoseRefineOptions o;
+  o.outer_iterations = 2;
+  auto a = RefinePose(s.body, q0, plain, o);
+  auto b = RefinePose(s.body, q0, prepared, o);
+  ASSERT_TRUE(a.ok()) << a.status().ToString();
+  ASSERT_TRUE(b.ok()) << b.status().ToString();
+  EXPECT_EQ(a->q, b->q);
+  EXPECT_EQ(a->final_cost, b->final_cost);
+  // Other boundary pixels in one view (as many as before), fewer views, another hull.
+  PoseFitData moved = prepared;
+  for (Eigen::Vector2d& px : moved.silhouettes[2].boundary_pixels) px.x() += 1;
+  ExpectError(RefinePose(s.body, q0, moved, o).status(), {"geometry", "view 2"},
+              "geometry of other boundary pixels");
+  PoseFitData fewer = prepared;
+  fewer.silhouettes.pop_back();
+  ExpectError(RefinePose(s.body, q0, fewer, o).status(), {"geometry", "views"},
+              "geometry of more views");
+  const TriMesh other_hull = s.hull;
+  PoseFitData other = prepared;
+  other.hull = &other_hull;
+  ExpectError(RefinePose(s.body, q0, other, o).status(), {"geometry", "hull"},
+              "geometry of another hull");
+}
+
 // The tracker's use: a small change from the previous frame, few passes. Reports the time; the
 // check is on accuracy (timings on a shared 2-core machine are reported, not asserted).
 TEST(RefinePose, TrackingStepIsFastAndAccurate) {
