@@ -169,6 +169,10 @@ TrackStageOptions::TrackStageOptions() {
   // mostly one instead of four (fit_benchmark's BM_KeyFramePose: 362 ms a key frame against
   // 558).
   init.screen_finalists = true;
+  // Nor a line search in the brief refinements, as in tracking's own solves: 355 -> 305 ms a
+  // key frame (BM_KeyFramePose). The full refinement keeps it. On the accuracy benchmark every
+  // case kept its figures within 0.2 mm.
+  init.brief.line_search = false;
 }
 
 Status TrackStageOptions::Validate() const {
