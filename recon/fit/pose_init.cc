@@ -740,24 +740,31 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
   }
   const PoseFitData fit = MakePoseFitData(data.hull, data.hull_caster, *data.target);
 
-  // Brief refinement of the best few, in parallel.
-  const int brief_count = std::min<int>(options.refine_candidates, candidates.size());
-  std::vector<Status> errors(brief_count);
+  // Brief refinement of the first `count` of `list` not yet refined, in parallel, each rescored.
   PoseRefineOptions brief = options.brief;
   brief.threads = 1;
+  auto refine_briefly = [&](std::vector<Candidate>* list, int count) -> Status {
+    std::vector<Status> errors(count);
 #pragma omp parallel for num_threads(threads) schedule(dynamic)
-  for (int i = 0; i < brief_count; ++i) {
-    PoseRefiner& refiner = *refiners[omp_get_thread_num()];
-    auto refined = refiner.Refine(candidates[i].h.q, fit, brief);
-    if (!refined.ok()) {
-      errors[i] = refined.status();
-      continue;
+    for (int i = 0; i < count; ++i) {
+      Candidate& c = (*list)[i];
+      if (c.refined) continue;
+      PoseRefiner& refiner = *refiners[omp_get_thread_num()];
+      auto refined = refiner.Refine(c.h.q, fit, brief);
+      if (!refined.ok()) {
+        errors[i] = refined.status();
+        continue;
+      }
+      c.h.q = refined->q;
+      c.h.cost = cost_of(refined->q);
+      c.refined = true;
     }
-    candidates[i].h.q = refined->q;
-    candidates[i].h.cost = cost_of(refined->q);
-    candidates[i].refined = true;
-  }
-  for (const Status& s : errors) MOCAP_RETURN_IF_ERROR(s.WithContext("pose init"));
+    for (const Status& s : errors) MOCAP_RETURN_IF_ERROR(s.WithContext("pose init"));
+    return Status::Ok();
+  };
+  // The best few.
+  const int brief_count = std::min<int>(options.refine_candidates, candidates.size());
+  MOCAP_RETURN_IF_ERROR(refine_briefly(&candidates, brief_count));
   result.hypotheses_refined = brief_count;
   std::sort(candidates.begin(), candidates.begin() + brief_count, by_cost);
 
@@ -783,21 +790,7 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
   if (!options.screen_finalists) {
     finalists = std::move(pool);
   } else {
-    errors.assign(pool.size(), Status::Ok());
-#pragma omp parallel for num_threads(threads) schedule(dynamic)
-    for (int i = 0; i < static_cast<int>(pool.size()); ++i) {
-      if (pool[i].refined) continue;
-      PoseRefiner& refiner = *refiners[omp_get_thread_num()];
-      auto refined = refiner.Refine(pool[i].h.q, fit, brief);
-      if (!refined.ok()) {
-        errors[i] = refined.status();
-        continue;
-      }
-      pool[i].h.q = refined->q;
-      pool[i].h.cost = cost_of(refined->q);
-      pool[i].refined = true;
-    }
-    for (const Status& s : errors) MOCAP_RETURN_IF_ERROR(s.WithContext("pose init"));
+    MOCAP_RETURN_IF_ERROR(refine_briefly(&pool, static_cast<int>(pool.size())));
     result.hypotheses_refined += static_cast<int>(pool.size()) - final_count;
     std::stable_sort(pool.begin(), pool.end(), by_cost);
     std::vector<Points3> kept_joints;
@@ -817,7 +810,7 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
     }
   }
   std::vector<PoseRefineResult> refinements(finalists.size());
-  errors.assign(finalists.size(), Status::Ok());
+  std::vector<Status> errors(finalists.size());
   PoseRefineOptions full = options.full;
   // One finalist alone has every thread for its correspondence searches.
   full.threads = finalists.size() == 1 ? threads : 1;

@@ -200,6 +200,22 @@ FitScene& GetFitScene() {
   return *scene;
 }
 
+// The pose of `body` from nothing in the scene's frames in turn, one a benchmark iteration.
+void SearchFrames(benchmark::State& state, const FitScene& f, const BodyModel& body,
+                  const PoseInitOptions& options) {
+  int k = 0;
+  for (auto _ : state) {
+    PoseInitData data;
+    data.hull = &f.hulls[k].mesh;
+    data.hull_caster = f.casters[k].get();
+    data.target = &f.targets[k];
+    auto r = InitialisePose(body, data, options);
+    if (!r.ok()) Die(r.status());
+    benchmark::DoNotOptimize(r->q);
+    k = (k + 1) % static_cast<int>(f.hulls.size());
+  }
+}
+
 // Pose from nothing in one frame (the template at the subject's stature, as `mocap fit` uses).
 void BM_PoseFromNothing(benchmark::State& state) {
   FitScene& f = GetFitScene();
@@ -207,17 +223,7 @@ void BM_PoseFromNothing(benchmark::State& state) {
   initial.stature = 1.62;
   auto body = ReshapeBody(GetScene().body, ShapeParams(), initial);
   if (!body.ok()) Die(body.status());
-  int k = 0;
-  for (auto _ : state) {
-    PoseInitData data;
-    data.hull = &f.hulls[k].mesh;
-    data.hull_caster = f.casters[k].get();
-    data.target = &f.targets[k];
-    auto r = InitialisePose(*body, data);
-    if (!r.ok()) Die(r.status());
-    benchmark::DoNotOptimize(r->q);
-    k = (k + 1) % static_cast<int>(f.hulls.size());
-  }
+  SearchFrames(state, f, *body, PoseInitOptions());
 }
 BENCHMARK(BM_PoseFromNothing)->Unit(benchmark::kSecond)->UseRealTime()->Iterations(3);
 
@@ -226,18 +232,7 @@ BENCHMARK(BM_PoseFromNothing)->Unit(benchmark::kSecond)->UseRealTime()->Iteratio
 // tracking (track_benchmark's key_frame_ms spreads it over the frames).
 void BM_KeyFramePose(benchmark::State& state) {
   FitScene& f = GetFitScene();
-  const PoseInitOptions options = TrackStageOptions().init;
-  int k = 0;
-  for (auto _ : state) {
-    PoseInitData data;
-    data.hull = &f.hulls[k].mesh;
-    data.hull_caster = f.casters[k].get();
-    data.target = &f.targets[k];
-    auto r = InitialisePose(f.subject, data, options);
-    if (!r.ok()) Die(r.status());
-    benchmark::DoNotOptimize(r->q);
-    k = (k + 1) % static_cast<int>(f.hulls.size());
-  }
+  SearchFrames(state, f, f.subject, TrackStageOptions().init);
 }
 BENCHMARK(BM_KeyFramePose)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(10);
 
