@@ -356,8 +356,10 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     return ScoreMeshOverlap(*f.target, body.PosedMesh(q), ScoreResolution::kFull);
   };
   // The global fit of one frame (recon/fit/pose_init.h). Its finalists are screened only where
-  // a tracked pose competes with the result (init.screen_finalists); a frame with nothing to
-  // track from (the first, or after a lost one) takes the result as it is, from the full search.
+  // a tracked pose competes with the result (init.screen_finalists, at key frames and at
+  // re-initialisations that tracked on from the lost frame); a frame with no tracked pose (the
+  // first, or a re-initialisation with nothing to track from) takes the result as it is, from
+  // the full search.
   PoseInitOptions init_alone = init;
   init_alone.screen_finalists = false;
   auto from_nothing = [&](const FrameData& f, bool tracked) -> Result<PoseInitResult> {
