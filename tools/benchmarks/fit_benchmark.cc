@@ -10,16 +10,20 @@
 // heavy thighs and chest, short upper arms, long shanks) in 10 poses of the built-in motion,
 // masks rasterised in the 8 views, hulls at 1 cm: BM_PoseFromNothing (one frame, target <= 5 s)
 // and BM_Personalise (the shape over 10 frames from their found poses, target <= 30 s), on 2
-// cores, wall-clock time.
+// cores, wall-clock time. BM_KeyFramePose: a tracking key frame's search from nothing with the
+// subject's own body; BM_TrackedFrameSolve: tracking's per-frame solve from the frame before.
 // Run: build/bin/fit_benchmark
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
 #include <vector>
 
 #include "model/body_template.h"
+#include "model/kinematics.h"
 #include "model/shape_deform.h"
 #include "recon/camera/rig.h"
 #include "recon/fit/pose_init.h"
@@ -235,6 +239,77 @@ void BM_KeyFramePose(benchmark::State& state) {
   SearchFrames(state, f, f.subject, TrackStageOptions().init);
 }
 BENCHMARK(BM_KeyFramePose)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(10);
+
+// Tracking's per-frame solve (the track stage's refine options: one thread, two short passes,
+// the temporal term): the subject in 10 frames of the built-in motion, each solved from the
+// pose of the frame before it as the prediction, against its hull at the track stage's cells
+// and its silhouettes at the track stage's boundary stride. Counters: solve_ms, a frame;
+// error_mm, the mean joint error of the solved poses against the truth (a check that a faster
+// solve still finds the poses).
+void BM_TrackedFrameSolve(benchmark::State& state) {
+  struct TrackScene {
+    std::vector<HullResult> hulls;
+    std::vector<std::unique_ptr<RayCaster>> casters;
+    std::vector<SilhouetteTarget> targets;
+    std::vector<Eigen::VectorXd> predicted, truth;
+  };
+  static TrackScene* scene = [] {
+    auto* t = new TrackScene;
+    const FitScene& f = GetFitScene();
+    const Scene& s = GetScene();
+    const TrackStageOptions track;
+    ProceduralMotionOptions po;
+    po.num_frames = 92;
+    auto poses = MakeProceduralMotion(f.subject.skeleton, po);
+    if (!poses.ok()) Die(poses.status());
+    SilhouetteTargetOptions to;
+    to.boundary_stride = track.boundary_stride;
+    for (int k = 0; k < 10; ++k) {
+      const int frame = 9 * k + 1;
+      const TriMesh posed = f.subject.PosedMesh((*poses)[frame]);
+      std::vector<cv::Mat> masks;
+      for (const Camera& c : s.cameras) masks.push_back(RasteriseSilhouette(c, posed));
+      auto hull = ComputeVisualHull(s.cameras, masks, track.hull);
+      if (!hull.ok()) Die(hull.status());
+      auto caster = RayCaster::Create(hull->mesh);
+      if (!caster.ok()) Die(caster.status());
+      auto target = SilhouetteTarget::Create(s.cameras, masks, to);
+      if (!target.ok()) Die(target.status());
+      t->hulls.push_back(std::move(hull).value());
+      t->casters.push_back(std::move(caster).value());
+      t->targets.push_back(std::move(target).value());
+      t->predicted.push_back((*poses)[frame - 1]);
+      t->truth.push_back((*poses)[frame]);
+    }
+    return t;
+  }();
+  const FitScene& f = GetFitScene();
+  auto refiner = PoseRefiner::Create(f.subject);
+  if (!refiner.ok()) Die(refiner.status());
+  const PoseRefineOptions options = TrackStageOptions().refine;
+  const int n = static_cast<int>(scene->hulls.size());
+  double error = 0, seconds = 0;
+  int solves = 0;
+  for (auto _ : state) {
+    error = 0;
+    for (int k = 0; k < n; ++k) {
+      const auto start = std::chrono::steady_clock::now();
+      PoseFitData data =
+          MakePoseFitData(&scene->hulls[k].mesh, scene->casters[k].get(), scene->targets[k]);
+      data.temporal_reference = &scene->predicted[k];
+      auto r = (*refiner)->Refine(scene->predicted[k], data, options);
+      seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      ++solves;
+      if (!r.ok()) Die(r.status());
+      const Points3 a = ForwardKinematics(f.subject.skeleton, r->q).JointPositions();
+      const Points3 b = ForwardKinematics(f.subject.skeleton, scene->truth[k]).JointPositions();
+      error += (a - b).rowwise().norm().mean() / n;
+    }
+  }
+  state.counters["solve_ms"] = 1000 * seconds / std::max(1, solves);
+  state.counters["error_mm"] = 1000 * error;
+}
+BENCHMARK(BM_TrackedFrameSolve)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // The shape over 10 frames from their poses found from nothing.
 void BM_Personalise(benchmark::State& state) {
