@@ -43,15 +43,6 @@ Camera Camera::LookAt(const std::string& name, int width, int height, const Mat3
   return cam;
 }
 
-Eigen::Vector2d Camera::DistortNormalized(const Eigen::Vector2d& undistorted) const {
-  const double x = undistorted.x(), y = undistorted.y();
-  const double k1 = dist[0], k2 = dist[1], p1 = dist[2], p2 = dist[3], k3 = dist[4];
-  const double r2 = x * x + y * y;
-  const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-  return {x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-          y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y};
-}
-
 Eigen::Matrix2d Camera::DistortionJacobian(const Eigen::Vector2d& undistorted) const {
   const double x = undistorted.x(), y = undistorted.y();
   const double k1 = dist[0], k2 = dist[1], p1 = dist[2], p2 = dist[3], k3 = dist[4];
@@ -66,11 +57,7 @@ Eigen::Matrix2d Camera::DistortionJacobian(const Eigen::Vector2d& undistorted) c
 }
 
 bool Camera::Project(const Vec3& point_in_world, Eigen::Vector2d* pixel) const {
-  const Vec3 p = CamFromWorld(point_in_world);
-  if (!(p.z() > kMinDepth)) return false;
-  const Eigen::Vector2d d = DistortNormalized(Eigen::Vector2d(p.x() / p.z(), p.y() / p.z()));
-  *pixel = Eigen::Vector2d(K(0, 0) * d.x() + K(0, 1) * d.y() + K(0, 2), K(1, 1) * d.y() + K(1, 2));
-  return true;
+  return ProjectFromCamera(CamFromWorld(point_in_world), pixel);
 }
 
 Eigen::Vector2d Camera::UndistortPixel(const Eigen::Vector2d& pixel) const {
@@ -116,11 +103,6 @@ void Camera::PixelRay(const Eigen::Vector2d& pixel, Vec3* origin_in_world,
   const Eigen::Vector2d n = UndistortPixel(pixel);
   *origin_in_world = Centre();
   *unit_direction_in_world = (R.transpose() * Vec3(n.x(), n.y(), 1.0)).normalized();
-}
-
-bool Camera::InImage(const Eigen::Vector2d& pixel) const {
-  return pixel.x() >= -0.5 && pixel.x() < width - 0.5 && pixel.y() >= -0.5 &&
-         pixel.y() < height - 0.5;
 }
 
 Eigen::Matrix<double, 2, 3> Camera::ProjectionJacobian(const Vec3& point_in_world) const {

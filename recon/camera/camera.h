@@ -53,9 +53,26 @@ struct Camera {
   // image: see InImage(). Far outside the field of view the distortion polynomial is not
   // monotonic, so such points may land inside the image; callers that care check the angle.
   bool Project(const Vec3& point_in_world, Eigen::Vector2d* pixel) const;
+  // Project() of a point given in the camera frame (CamFromWorld), for callers that need its
+  // depth as well. Inline: loops over many vertices call it.
+  bool ProjectFromCamera(const Vec3& point_in_camera, Eigen::Vector2d* pixel) const {
+    if (!(point_in_camera.z() > kMinDepth)) return false;
+    const Eigen::Vector2d d = DistortNormalized(Eigen::Vector2d(
+        point_in_camera.x() / point_in_camera.z(), point_in_camera.y() / point_in_camera.z()));
+    *pixel =
+        Eigen::Vector2d(K(0, 0) * d.x() + K(0, 1) * d.y() + K(0, 2), K(1, 1) * d.y() + K(1, 2));
+    return true;
+  }
 
   // distort(x, y) of normalised undistorted coordinates (OpenCV's model).
-  Eigen::Vector2d DistortNormalized(const Eigen::Vector2d& undistorted) const;
+  Eigen::Vector2d DistortNormalized(const Eigen::Vector2d& undistorted) const {
+    const double x = undistorted.x(), y = undistorted.y();
+    const double k1 = dist[0], k2 = dist[1], p1 = dist[2], p2 = dist[3], k3 = dist[4];
+    const double r2 = x * x + y * y;
+    const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+    return {x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y};
+  }
   // The 2 by 2 Jacobian d distort / d (x, y) at `undistorted`.
   Eigen::Matrix2d DistortionJacobian(const Eigen::Vector2d& undistorted) const;
 
@@ -70,7 +87,10 @@ struct Camera {
                 Vec3* unit_direction_in_world) const;
 
   // Whether the pixel lies in the image, [-0.5, width - 0.5) x [-0.5, height - 0.5).
-  bool InImage(const Eigen::Vector2d& pixel) const;
+  bool InImage(const Eigen::Vector2d& pixel) const {
+    return pixel.x() >= -0.5 && pixel.x() < width - 0.5 && pixel.y() >= -0.5 &&
+           pixel.y() < height - 0.5;
+  }
 
   // The 2 by 3 Jacobian d pixel / d point_in_world (including distortion), at a point in front of
   // the camera: K[0:2, 0:2] * D(x, y) * [1/z 0 -x/z^2; 0 1/z -y/z^2] * R, with x, y, z the point

@@ -1192,23 +1192,44 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
     constexpr uint8_t kUnknown = 0, kVisible = 1, kHidden = 2;
     std::vector<Grid> grids(num_views);
     std::vector<double> min_depth(num_views, std::numeric_limits<double>::infinity());
+#pragma omp parallel for schedule(dynamic, 1) num_threads(threads) if (threads > 1)
     for (int c = 0; c < num_views; ++c) {
       const PreparedData::View& view = data.views[c];
       const Camera& cam = *view.camera;
       Grid& g = grids[c];
+      // The vertices on the contour, as seen from the camera centre, in one branch-free pass
+      // (about a third of them pass), then those of them that project into the image.
+      std::vector<int> on_contour(nv);
+      std::vector<double> contour_dist(nv);
+      int num_on = 0;
+      const double* P = posed.V.data();
+      const double* NV = N.data();
+      const double ox = view.centre.x(), oy = view.centre.y(), oz = view.centre.z();
       for (int v = 0; v < nv; ++v) {
-        const Vec3 p = posed.V.row(v).transpose();
-        const Vec3 d = p - view.centre;
-        const double dist = d.norm();
-        if (!(dist > kVisibilityMargin) || N.row(v).squaredNorm() == 0) continue;
-        if (!(std::abs(N.row(v).dot(d) / dist) < options.contour_cosine)) continue;
-        const double depth = cam.CamFromWorld(p).z();
+        const double dx = P[3 * v] - ox, dy = P[3 * v + 1] - oy, dz = P[3 * v + 2] - oz;
+        const double nx = NV[3 * v], ny = NV[3 * v + 1], nz = NV[3 * v + 2];
+        const double dist = std::sqrt(dx * dx + dy * dy + dz * dz);
+        const double nn = nx * nx + ny * ny + nz * nz;
+        // Bitwise, not short-circuit: no branches (a zero distance gives a NaN ratio, which the
+        // first test rejects anyway).
+        const bool on = (dist > kVisibilityMargin) & (nn != 0) &
+                        (std::abs((nx * dx + ny * dy + nz * dz) / dist) < options.contour_cosine);
+        on_contour[num_on] = v;
+        contour_dist[num_on] = dist;
+        num_on += on ? 1 : 0;
+      }
+      g.vertex.reserve(num_on);
+      g.pixel.reserve(num_on);
+      g.distance.reserve(num_on);
+      for (int k = 0; k < num_on; ++k) {
+        const int v = on_contour[k];
+        const Vec3 in_camera = cam.CamFromWorld(posed.V.row(v).transpose());
         Eigen::Vector2d px;
-        if (!(depth > Camera::kMinDepth) || !cam.Project(p, &px) || !cam.InImage(px)) continue;
+        if (!cam.ProjectFromCamera(in_camera, &px) || !cam.InImage(px)) continue;
         g.vertex.push_back(v);
         g.pixel.push_back(px);
-        g.distance.push_back(dist);
-        min_depth[c] = std::min(min_depth[c], depth);
+        g.distance.push_back(contour_dist[k]);
+        min_depth[c] = std::min(min_depth[c], in_camera.z());
       }
       g.state.assign(g.vertex.size(), kUnknown);
       if (g.vertex.empty()) continue;
@@ -1237,11 +1258,11 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
     }
 
     // Every boundary pixel of every view: the nearest visible contour vertex in the cells
-    // around it. In rounds: each open pixel takes its kAsk nearest vertices not known to be
-    // hidden; those of them up to the first known to be visible whose visibility is not known
-    // yet are tested in one batch of rays from the cameras, and the pixels whose nearest vertex
-    // proved hidden look again.
-    constexpr int kAsk = 4;
+    // around it. In rounds: each open pixel takes its nearest vertex not known to be hidden; the
+    // vertices taken whose visibility is not known yet are tested in one batch of rays from the
+    // cameras, and the pixels whose vertex proved hidden look again. (Testing each pixel's four
+    // nearest at once, to save rounds, cast three times the rays for the same result:
+    // fit_benchmark's BM_TrackedFrameSolve 12.6 -> 12.1 ms, BM_KeyFramePose 295 -> 288 ms.)
     std::vector<std::pair<int, int>> rays_of_views;  // (view, pixel index)
     for (int c = 0; c < num_views; ++c) {
       if (grids[c].vertex.empty()) continue;
@@ -1251,7 +1272,6 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
     }
     const int npx = static_cast<int>(rays_of_views.size());
     std::vector<int> nearest(npx, -1);
-    std::vector<std::array<int, kAsk>> nearest_few(npx);
     std::vector<int> open(npx);
     for (int r = 0; r < npx; ++r) open[r] = r;
     while (!open.empty()) {
@@ -1264,13 +1284,10 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
         const Eigen::Vector2d& px = (*data.views[c].pixels)[i];
         int cx, cy;
         g.CellOf(px, &cx, &cy);
-        // The kAsk nearest in the 3 x 3 cells around px's cell, ascending: the sub-cells in
-        // rings around px's, until a ring lies farther than the kAsk-th found (ties: the first
-        // met).
-        std::array<int, kAsk>& few = nearest_few[r];
-        std::array<double, kAsk> few_d2;
-        few.fill(-1);
-        few_d2.fill(std::numeric_limits<double>::infinity());
+        // The nearest in the 3 x 3 cells around px's cell: the sub-cells in rings around px's,
+        // until a ring lies farther than the nearest found (ties: the first met).
+        int best = -1;
+        double best_d2 = std::numeric_limits<double>::infinity();
         const int x_lo = kSplit * std::max(cx - 1, 0);
         const int x_hi = kSplit * (std::min(cx + 1, g.gw - 1) + 1) - 1;
         const int y_lo = kSplit * std::max(cy - 1, 0);
@@ -1284,23 +1301,18 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
           // The cell's pixels are read in order; a vertex's state only once it is near.
           for (int k = g.start[cell]; k < g.start[cell + 1]; ++k) {
             const double d2 = (g.cell_pixel[k] - px).squaredNorm();
-            if (!(d2 < few_d2[kAsk - 1])) continue;
+            if (!(d2 < best_d2)) continue;
             const int candidate = g.order[k];
             if (g.state[candidate] == kHidden) continue;
-            int at = kAsk - 1;
-            for (; at > 0 && d2 < few_d2[at - 1]; --at) {
-              few_d2[at] = few_d2[at - 1];
-              few[at] = few[at - 1];
-            }
-            few_d2[at] = d2;
-            few[at] = candidate;
+            best_d2 = d2;
+            best = candidate;
           }
         };
         for (int ring = 0; ring <= rings; ++ring) {
           // Every pixel of a sub-cell `ring` away is at least (ring - 1) sub-cells from px (less
           // a margin for the rounding of the cells' bounds).
           const double reach = std::max(0.0, (ring - 1) * sub - 1e-6);
-          if (ring >= 2 && few_d2[kAsk - 1] <= reach * reach) break;
+          if (ring >= 2 && best_d2 <= reach * reach) break;
           for (int y = std::max(fy0 - ring, y_lo); y <= std::min(fy0 + ring, y_hi); ++y) {
             if (y == fy0 - ring || y == fy0 + ring) {
               for (int x = std::max(fx0 - ring, x_lo); x <= std::min(fx0 + ring, x_hi); ++x) {
@@ -1312,7 +1324,7 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
             }
           }
         }
-        nearest[r] = few[0];
+        nearest[r] = best;
       }
       // The vertices to test, each once.
       std::vector<std::pair<int, int>> asked;  // (view, grid index)
@@ -1323,12 +1335,9 @@ Status PoseRefiner::Impl::Find(const Eigen::VectorXd& q, const PreparedData& dat
         Grid& g = grids[c];
         if (g.state[k] == kVisible) continue;
         still_open.push_back(r);
-        for (const int f : nearest_few[r]) {
-          if (f < 0 || g.state[f] == kVisible) break;
-          if (g.state[f] == kUnknown) {
-            asked.emplace_back(c, f);
-            g.state[f] = kHidden + 1;  // asked in this round
-          }
+        if (g.state[k] == kUnknown) {
+          asked.emplace_back(c, k);
+          g.state[k] = kHidden + 1;  // asked in this round
         }
       }
       if (asked.empty()) break;
