@@ -139,11 +139,14 @@ TrackStageOptions::TrackStageOptions() {
   refine.outer_iterations = 2;
   refine.solver_iterations = 8;
   refine.temporal_weight = 2e-4;
-  // Half the fit's vertex samples in the data terms: every 8th model vertex (about 800) and
-  // every 64th hull vertex (about 500 of a 1.5 cm hull). Measured on the track tests and the
-  // MakeHuman 12_03 clip: the same MPJPE within 0.7 mm (12_03: 27.7 mm either way), tracking
-  // about a quarter faster.
-  refine.model_vertex_stride = 8;
+  // A third of the fit's model vertex samples in the data terms and half its hull samples:
+  // every 12th model vertex (about 500) and every 64th hull vertex (about 500 of a 1.5 cm hull).
+  // Against every 8th model vertex and every 8th boundary pixel (boundary_stride), the accuracy
+  // benchmark's MPJPE moved by at most 1 mm in each case (0.4 mm less summed over its 11
+  // cases; the worst frames of the 131_01 clips rose by up to 4 mm), and a solve costs a
+  // quarter less (fit_benchmark's BM_TrackedFrameSolve 12.1 -> 9.3 ms a frame, track_benchmark
+  // at 400 frames 20.8 -> 18.4 ms).
+  refine.model_vertex_stride = 12;
   refine.hull_vertex_stride = 64;
   // The solve runs on one thread: the next frame's masks and hull are computed on the other
   // cores meanwhile, and parallel loops in the correspondence search then wait for threads that

@@ -111,9 +111,10 @@ struct TrackStageOptions {
   // scoring (recon/hull/mask_support.h); default on.
   bool consistent_masks = true;
   // Every n-th boundary pixel of each mask casts a silhouette ray in the solve (the silhouette
-  // target's boundary_stride), >= 1; default 8 (the fit's is 4: a frame moves little from the
-  // prediction, and half the rays cost half the time for the same accuracy).
-  int boundary_stride = 8;
+  // target's boundary_stride), >= 1; default 12 (the fit's is 4: a frame moves little from the
+  // prediction, and a third of the rays cost a third of the time for the same accuracy; see
+  // refine.model_vertex_stride in the constructor).
+  int boundary_stride = 12;
   ImageMotionOptions image_motion_options;  // its samples
   DriftCorrectionOptions drift;             // the windowed batch solve of a drift correction
   // Worker threads of the key frames' global fits and the limb search, 0 = all cores, default 0
