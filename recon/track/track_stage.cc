@@ -176,6 +176,13 @@ TrackStageOptions::TrackStageOptions() {
   // key frame (BM_KeyFramePose). The full refinement keeps it. On the accuracy benchmark every
   // case kept its figures within 0.2 mm.
   init.brief.line_search = false;
+  // And the brief refinements sample the data as tracking's solves do (refine, above), not as a
+  // fit does (every 4th model vertex, every 32nd hull vertex): BM_KeyFramePose 299 -> 266 ms a
+  // key frame. A brief refinement only ranks the hypotheses; the full refinement keeps the fit's
+  // samples. On the accuracy benchmark (where this is the first frame's search) every case kept
+  // its MPJPE within 0.4 mm but four views, 40.0 -> 38.4 mm.
+  init.brief.model_vertex_stride = 12;
+  init.brief.hull_vertex_stride = 64;
 }
 
 Status TrackStageOptions::Validate() const {

@@ -16,6 +16,7 @@
 #include "recon/hull/visual_hull.h"
 #include "recon/raycast/mesh_raster.h"
 #include "recon/synth/procedural_motion.h"
+#include "recon/track/track_stage.h"
 
 namespace mocap {
 namespace {
@@ -181,6 +182,14 @@ TEST_F(PoseInitTest, ScreenedFinalistsFindThePoseWithFewerFullRefinements) {
   std::printf("screened: %d full refinements in %d frames\n", full, trials);
   EXPECT_GE(full, trials);
   EXPECT_LT(full, 4 * trials * 3 / 4);
+}
+
+TEST_F(PoseInitTest, TrackingsKeyFrameSearchFindsThePose) {
+  // The search as tracking's key frames run it (TrackStageOptions::init: 12 headings, no limb
+  // search, screened finalists, brief refinements without a line search and with tracking's
+  // sparser samples). It must converge as the full search does: at least 9 of 10 placements.
+  const PoseInitOptions options = TrackStageOptions().init;
+  EXPECT_GE(CountConverged(*body_, *poses_, *cameras_, 10, 0.025, 31, "key frames", options), 9);
 }
 
 TEST_F(PoseInitTest, FourViewsInsteadOfEight) {
