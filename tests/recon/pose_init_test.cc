@@ -184,7 +184,7 @@ TEST_F(PoseInitTest, ScreenedFinalistsFindThePoseWithFewerFullRefinements) {
   EXPECT_LT(full, 4 * trials * 3 / 4);
 }
 
-TEST_F(PoseInitTest, TrackingsKeyFrameSearchFindsThePose) {
+TEST_F(PoseInitTest, KeyFrameSearchAsTrackingRunsItFindsThePose) {
   // The search as tracking's key frames run it (TrackStageOptions::init: 12 headings, no limb
   // search, screened finalists, brief refinements without a line search and with tracking's
   // sparser samples). It must converge as the full search does: at least 9 of 10 placements.
