@@ -20,6 +20,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
+#include <utility>
 #include <vector>
 
 #include "model/body_template.h"
@@ -220,14 +221,24 @@ void SearchFrames(benchmark::State& state, const FitScene& f, const BodyModel& b
   }
 }
 
+// The shape `mocap fit` starts from: the template's proportions at the subject's stature.
+ShapeParams StartingShape() {
+  ShapeParams initial;
+  initial.stature = 1.62;
+  return initial;
+}
+
+// The template reshaped to StartingShape(), the body `mocap fit` searches poses with.
+BodyModel StartingBody() {
+  auto body = ReshapeBody(GetScene().body, ShapeParams(), StartingShape());
+  if (!body.ok()) Die(body.status());
+  return std::move(body).value();
+}
+
 // Pose from nothing in one frame (the template at the subject's stature, as `mocap fit` uses).
 void BM_PoseFromNothing(benchmark::State& state) {
   FitScene& f = GetFitScene();
-  ShapeParams initial;
-  initial.stature = 1.62;
-  auto body = ReshapeBody(GetScene().body, ShapeParams(), initial);
-  if (!body.ok()) Die(body.status());
-  SearchFrames(state, f, *body, PoseInitOptions());
+  SearchFrames(state, f, StartingBody(), PoseInitOptions());
 }
 BENCHMARK(BM_PoseFromNothing)->Unit(benchmark::kSecond)->UseRealTime()->Iterations(3);
 
@@ -314,17 +325,14 @@ BENCHMARK(BM_TrackedFrameSolve)->Unit(benchmark::kMillisecond)->UseRealTime();
 // The shape over 10 frames from their poses found from nothing.
 void BM_Personalise(benchmark::State& state) {
   FitScene& f = GetFitScene();
-  ShapeParams initial;
-  initial.stature = 1.62;
-  auto body = ReshapeBody(GetScene().body, ShapeParams(), initial);
-  if (!body.ok()) Die(body.status());
+  const BodyModel body = StartingBody();
   std::vector<ShapeFitFrame> frames;
   for (size_t k = 0; k < f.hulls.size(); ++k) {
     PoseInitData data;
     data.hull = &f.hulls[k].mesh;
     data.hull_caster = f.casters[k].get();
     data.target = &f.targets[k];
-    auto r = InitialisePose(*body, data);
+    auto r = InitialisePose(body, data);
     if (!r.ok()) Die(r.status());
     ShapeFitFrame frame;
     frame.frame = static_cast<int>(k);
@@ -335,7 +343,7 @@ void BM_Personalise(benchmark::State& state) {
     frames.push_back(frame);
   }
   for (auto _ : state) {
-    auto r = FitShape(GetScene().body, ShapeParams(), initial, frames);
+    auto r = FitShape(GetScene().body, ShapeParams(), StartingShape(), frames);
     if (!r.ok()) Die(r.status());
     state.counters["poses_s"] = r->seconds_poses;
     state.counters["parameters_s"] = r->seconds_shape;
