@@ -701,6 +701,11 @@ SilhouetteOptions ScaledToImage(const SilhouetteOptions& options, cv::Size size)
   return o;
 }
 
+int GainRowStep(cv::Size size) {
+  return std::max(
+      1, static_cast<int>(static_cast<int64_t>(size.width) * size.height / kGainSamplePixels));
+}
+
 double EstimateGain(const cv::Mat& image, const cv::Mat& plate) {
   if (image.empty() || image.type() != CV_8UC3 || plate.type() != CV_8UC3 ||
       image.size() != plate.size()) {
@@ -710,7 +715,8 @@ double EstimateGain(const cv::Mat& image, const cv::Mat& plate) {
   // in one pass, without sorting a million values.
   thread_local std::vector<int> histograms;
   histograms.assign(4 * kGainCopyBins, 0);
-  for (int y = 0; y < image.rows; ++y) {
+  const int step = GainRowStep(image.size());
+  for (int y = 0; y < image.rows; y += step) {
     GainRow(image.ptr<uint8_t>(y), plate.ptr<uint8_t>(y), image.cols, histograms.data());
   }
   std::vector<int> histogram(kGainBins, 0);

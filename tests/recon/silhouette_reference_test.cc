@@ -118,13 +118,18 @@ cv::Mat ReferenceCleanMask(const cv::Mat& raw, const SilhouetteOptions& given) {
   return out;
 }
 
-// EstimateGain pixel by pixel: the median of the brightness ratios from a histogram.
-double ReferenceEstimateGain(const cv::Mat& image, const cv::Mat& plate) {
+// EstimateGain pixel by pixel: the median of the brightness ratios from a histogram, over every
+// `step`-th row; by default (0) EstimateGain's step, one row in max(1, pixels / 2^18).
+double ReferenceEstimateGain(const cv::Mat& image, const cv::Mat& plate, int step = 0) {
   constexpr int kBins = 4096;
   constexpr double kMaxRatio = 4.0;
   std::vector<int> histogram(kBins, 0);
   int count = 0;
-  for (int y = 0; y < image.rows; ++y) {
+  if (step == 0) {
+    const int64_t pixels = static_cast<int64_t>(image.rows) * image.cols;
+    step = static_cast<int>(std::max<int64_t>(1, pixels / (1 << 18)));
+  }
+  for (int y = 0; y < image.rows; y += step) {
     for (int x = 0; x < image.cols; ++x) {
       const cv::Vec3b a = image.at<cv::Vec3b>(y, x), b = plate.at<cv::Vec3b>(y, x);
       const int sp = b[0] + b[1] + b[2];
@@ -508,6 +513,26 @@ SilhouetteOptions RandomPlateOptions(int trial, std::mt19937& rng) {
   o.compensate_gain = uniform(0, 1) < 0.8;
   o.refine_band = std::uniform_int_distribution<int>(0, 3)(rng);
   return o;
+}
+
+// Views of 1024 x 1024 and of 1000 x 1100 (a row count that is not a multiple of the step):
+// EstimateGain reads every 4th row, bit for bit as the reference does, and its median is that of
+// every pixel to within 2e-3 (the histogram's resolution is 1e-3) and the frame's gain to 0.02.
+TEST(PlateReferenceTest, GainOfALargeViewFromEveryFewRowsIsTheWholeImages) {
+  std::mt19937 rng(5);
+  EXPECT_EQ(GainRowStep(cv::Size(1024, 1024)), 4);
+  EXPECT_EQ(GainRowStep(cv::Size(1000, 1100)), 4);
+  EXPECT_EQ(GainRowStep(cv::Size(512, 1023)), 1);
+  for (const cv::Size size : {cv::Size(1024, 1024), cv::Size(1000, 1100)}) {
+    for (const double gain : {0.82, 1.0, 1.21}) {
+      const PlateAndFrame pf = RandomPlateAndFrame(size, gain, rng);
+      const double got = EstimateGain(pf.frame, pf.plate);
+      EXPECT_EQ(got, ReferenceEstimateGain(pf.frame, pf.plate)) << size << " gain " << gain;
+      const double whole = ReferenceEstimateGain(pf.frame, pf.plate, 1);
+      EXPECT_NEAR(got, whole, 2e-3) << size << " gain " << gain;
+      EXPECT_NEAR(got, gain, 0.02) << size << " gain " << gain;
+    }
+  }
 }
 
 // EstimateGain, RawForegroundFromPlate and SilhouetteFromPlate give bit for bit what the
