@@ -11,6 +11,11 @@
 #include <string>
 #include <vector>
 
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define MOCAP_FOREGROUND_AVX2 1
+#endif
+
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/background_segm.hpp>
@@ -470,10 +475,88 @@ inline void ToFloats(const cv::v_uint8x16& v, cv::v_float32x4 out[4]) {
 }
 #endif
 
+#if MOCAP_FOREGROUND_AVX2
+// The blue, green and red bytes of 8 BGR pixels (24 bytes at `p`, none read beyond) as 8 floats
+// each.
+__attribute__((target("avx2"))) inline void LoadBgr8(const uint8_t* p, __m256 out[3]) {
+  const __m128i lo = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
+  const __m128i hi = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(p + 16));
+  // Bytes 0-15 of the pixels are in `lo`, 16-23 in `hi`; channel c of pixel i is byte 3 i + c.
+  static const int8_t kLo[3][16] = {{0, 3, 6, 9, 12, 15, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1},
+                                    {1, 4, 7, 10, 13, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1},
+                                    {2, 5, 8, 11, 14, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1}};
+  static const int8_t kHi[3][16] = {{-1, -1, -1, -1, -1, -1, 2, 5, -1, -1, -1, -1, -1, -1, -1, -1},
+                                    {-1, -1, -1, -1, -1, 0, 3, 6, -1, -1, -1, -1, -1, -1, -1, -1},
+                                    {-1, -1, -1, -1, -1, 1, 4, 7, -1, -1, -1, -1, -1, -1, -1, -1}};
+  for (int c = 0; c < 3; ++c) {
+    const __m128i bytes = _mm_or_si128(
+        _mm_shuffle_epi8(lo, _mm_loadu_si128(reinterpret_cast<const __m128i*>(kLo[c]))),
+        _mm_shuffle_epi8(hi, _mm_loadu_si128(reinterpret_cast<const __m128i*>(kHi[c]))));
+    out[c] = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(bytes));
+  }
+}
+
+// ForegroundRow's pixels x0, x0 + 8, ... while 8 remain, 8 at a time in AVX2, with the scalar
+// test's operations in its order (no fused multiply-adds), so bit for bit the same; returns the
+// first pixel not done.
+__attribute__((target("avx2"))) int ForegroundRowAvx2(const uint8_t* image, const uint8_t* plate,
+                                                      int width, const PixelTest& t, uint8_t* out) {
+  const __m256 inv_gain = _mm256_set1_ps(t.inv_gain), one = _mm256_set1_ps(1.0f);
+  const __m256 cd2_max = _mm256_set1_ps(t.cd2_max), lo = _mm256_set1_ps(t.lo);
+  const __m256 hi = _mm256_set1_ps(t.hi), bright_max = _mm256_set1_ps(t.bright_max);
+  int x = 0;
+  for (; x + 8 <= width; x += 8) {
+    __m256 fi[3], fp[3];
+    LoadBgr8(image + 3 * x, fi);
+    LoadBgr8(plate + 3 * x, fp);
+    const __m256 c0 = _mm256_mul_ps(fi[0], inv_gain), c1 = _mm256_mul_ps(fi[1], inv_gain),
+                 c2 = _mm256_mul_ps(fi[2], inv_gain);
+    const __m256 p0 = _mm256_max_ps(one, fp[0]), p1 = _mm256_max_ps(one, fp[1]),
+                 p2 = _mm256_max_ps(one, fp[2]);
+    const __m256 cp = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(c0, p0), _mm256_mul_ps(c1, p1)),
+                                    _mm256_mul_ps(c2, p2));
+    const __m256 pp = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(p0, p0), _mm256_mul_ps(p1, p1)),
+                                    _mm256_mul_ps(p2, p2));
+    const __m256 alpha = _mm256_div_ps(cp, pp);
+    const __m256 d0 = _mm256_sub_ps(c0, _mm256_mul_ps(alpha, p0));
+    const __m256 d1 = _mm256_sub_ps(c1, _mm256_mul_ps(alpha, p1));
+    const __m256 d2 = _mm256_sub_ps(c2, _mm256_mul_ps(alpha, p2));
+    const __m256 cd2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(d0, d0), _mm256_mul_ps(d1, d1)),
+                                     _mm256_mul_ps(d2, d2));
+    __m256 yes =
+        _mm256_or_ps(_mm256_cmp_ps(cd2, cd2_max, _CMP_GT_OQ), _mm256_cmp_ps(alpha, lo, _CMP_LT_OQ));
+    const __m256 bright = _mm256_cmp_ps(alpha, hi, _CMP_GT_OQ);
+    // The square root only where some pixel is brighter than the highlight ratio: seldom.
+    if (_mm256_movemask_ps(bright) != 0) {
+      const __m256 excess = _mm256_mul_ps(_mm256_sub_ps(alpha, one), _mm256_sqrt_ps(pp));
+      yes = _mm256_or_ps(yes, _mm256_and_ps(bright, _mm256_cmp_ps(excess, bright_max, _CMP_GT_OQ)));
+    }
+    // All-ones lanes pack to 255, zero lanes to 0.
+    const __m256i lanes = _mm256_castps_si256(yes);
+    const __m128i words =
+        _mm_packs_epi32(_mm256_castsi256_si128(lanes), _mm256_extracti128_si256(lanes, 1));
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(out + x), _mm_packs_epi16(words, words));
+  }
+  return x;
+}
+
+bool HasAvx2() {
+  static const bool has = __builtin_cpu_supports("avx2");
+  return has;
+}
+#endif
+
 // One row of RawForegroundFromPlate: `image` and `plate` BGR, `out` 255 = foreground.
 void ForegroundRow(const uint8_t* image, const uint8_t* plate, int width, const PixelTest& t,
                    uint8_t* out) {
   int x = 0;
+#if MOCAP_FOREGROUND_AVX2
+  if (HasAvx2()) {
+    x = ForegroundRowAvx2(image, plate, width, t, out);
+    for (; x < width; ++x) out[x] = ForegroundPixel(image + 3 * x, plate + 3 * x, t) ? 255 : 0;
+    return;
+  }
+#endif
 #if CV_SIMD128
   const cv::v_float32x4 inv_gain = cv::v_setall_f32(t.inv_gain), one = cv::v_setall_f32(1.0f);
   const cv::v_float32x4 cd2_max = cv::v_setall_f32(t.cd2_max), lo = cv::v_setall_f32(t.lo);
