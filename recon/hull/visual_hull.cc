@@ -112,6 +112,110 @@ Status CheckInputs(const std::vector<Camera>& cameras, const std::vector<cv::Mat
   return Status::Ok();
 }
 
+// Squared distances along one line: out[p] = min over q of (p - q)^2 + f[q] for the n entries of
+// `f` (kNoPixel where a line has no pixel of the kind looked for), by the lower envelope of the
+// parabolas (Felzenszwalb and Huttenlocher's one-dimensional transform). The envelope's
+// breakpoints are kept as fractions and compared by cross-multiplication, so that it is exact in
+// integers and needs no division. `v` is scratch of n entries, `num` and `den` of n + 1.
+constexpr int64_t kNoPixel = std::numeric_limits<int64_t>::max() / 4;
+void SquaredDistance1D(const int64_t* f, int n, int64_t* out, int* v, int64_t* num, int64_t* den) {
+  // The parabola of q falls below that of r (r < q) right of (a_q - a_r) / (2 (q - r)), with
+  // a_q = f[q] + q^2. Breakpoint k of the envelope is num[k] / den[k] (den > 0), left of which
+  // the parabola v[k - 1] is lowest; breakpoint 0 is -infinity (den 0).
+  int k = -1;
+  for (int q = 0; q < n; ++q) {
+    if (f[q] >= kNoPixel) continue;
+    const int64_t aq = f[q] + static_cast<int64_t>(q) * q;
+    int64_t sn = 0, sd = 1;
+    while (k >= 0) {
+      const int r = v[k];
+      sn = aq - (f[r] + static_cast<int64_t>(r) * r);
+      sd = 2 * static_cast<int64_t>(q - r);
+      // Keep r when its breakpoint lies left of the new one: num[k] / den[k] < sn / sd.
+      if (den[k] == 0 || num[k] * sd < sn * den[k]) break;
+      --k;
+    }
+    ++k;
+    v[k] = q;
+    num[k] = k == 0 ? 0 : sn;
+    den[k] = k == 0 ? 0 : sd;
+  }
+  if (k < 0) {
+    std::fill(out, out + n, kNoPixel);
+    return;
+  }
+  int j = 0;
+  for (int p = 0; p < n; ++p) {
+    // Move right while the next breakpoint lies left of p: num / den < p.
+    while (j < k && num[j + 1] < p * den[j + 1]) ++j;
+    const int64_t d = p - v[j];
+    out[p] = d * d + f[v[j]];
+  }
+}
+
+}  // namespace
+
+void SignedDistanceOfMask(const cv::Mat& fg, cv::Mat* signed_dist) {
+  const int w = fg.cols, h = fg.rows;
+  signed_dist->create(h, w, CV_32F);
+  // Per pixel, the squared distance along its column to the nearest pixel of the other kind.
+  std::vector<int64_t> column(static_cast<size_t>(w) * h);
+  // Down the columns, then up: the nearest of the other kind above and below (the last row of
+  // each kind seen, per column).
+  std::vector<int> last_fg(w, -1), last_bg(w, -1);
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* row = fg.ptr<uint8_t>(y);
+    int64_t* c = &column[static_cast<size_t>(y) * w];
+    for (int x = 0; x < w; ++x) {
+      const bool f = row[x] != 0;
+      (f ? last_fg : last_bg)[x] = y;
+      const int other = f ? last_bg[x] : last_fg[x];
+      c[x] = other < 0 ? kNoPixel : static_cast<int64_t>(y - other) * (y - other);
+    }
+  }
+  std::fill(last_fg.begin(), last_fg.end(), -1);
+  std::fill(last_bg.begin(), last_bg.end(), -1);
+  for (int y = h - 1; y >= 0; --y) {
+    const uint8_t* row = fg.ptr<uint8_t>(y);
+    int64_t* c = &column[static_cast<size_t>(y) * w];
+    for (int x = 0; x < w; ++x) {
+      const bool f = row[x] != 0;
+      (f ? last_fg : last_bg)[x] = y;
+      const int other = f ? last_bg[x] : last_fg[x];
+      if (other >= 0) c[x] = std::min(c[x], static_cast<int64_t>(other - y) * (other - y));
+    }
+  }
+  // Along the rows, once for the foreground pixels (to the background) and once for the
+  // background ones.
+  const float none =
+      static_cast<float>(std::sqrt(static_cast<double>(w) * w + static_cast<double>(h) * h) + 1);
+  std::vector<int64_t> f_to_bg(w), f_to_fg(w), d_bg(w), d_fg(w);
+  std::vector<int> v(w);
+  std::vector<int64_t> num(w + 1), den(w + 1);
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* row = fg.ptr<uint8_t>(y);
+    const int64_t* c = &column[static_cast<size_t>(y) * w];
+    // f_to_bg[q]: the squared column distance from q to background, where q's column reaches
+    // background at all: for a background pixel it is 0 (itself). Likewise f_to_fg.
+    for (int x = 0; x < w; ++x) {
+      const bool f = row[x] != 0;
+      f_to_bg[x] = f ? c[x] : 0;
+      f_to_fg[x] = f ? 0 : c[x];
+    }
+    SquaredDistance1D(f_to_bg.data(), w, d_bg.data(), v.data(), num.data(), den.data());
+    SquaredDistance1D(f_to_fg.data(), w, d_fg.data(), v.data(), num.data(), den.data());
+    float* sd = signed_dist->ptr<float>(y);
+    for (int x = 0; x < w; ++x) {
+      const bool f = row[x] != 0;
+      const int64_t d2 = f ? d_bg[x] : d_fg[x];
+      const float d = d2 >= kNoPixel ? none : std::sqrt(static_cast<float>(d2));
+      sd[x] = f ? 0.5f - d : d - 0.5f;
+    }
+  }
+}
+
+namespace {
+
 Result<std::vector<View>> MakeViews(const std::vector<Camera>& cameras,
                                     const std::vector<cv::Mat>& masks) {
   const int n = static_cast<int>(cameras.size());
@@ -137,20 +241,8 @@ Result<std::vector<View>> MakeViews(const std::vector<Camera>& cameras,
         v.roi = cv::Rect(box.x - m, box.y - m, box.width + 2 * m, box.height + 2 * m) &
                 cv::Rect(0, 0, v.width, v.height);
         const cv::Mat fg = masks[c](v.roi) > 0;  // 255 on foreground
-        const cv::Mat bg = fg == 0;
         cv::integral(fg / 255, v.fg_sum, CV_32S);
-        // distanceTransform measures, for every nonzero pixel, the distance to the nearest zero.
-        cv::Mat dist_fg, dist_bg;
-        cv::distanceTransform(bg, dist_fg, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
-        cv::distanceTransform(fg, dist_bg, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
-        v.signed_dist.create(v.roi.size(), CV_32F);
-        for (int y = 0; y < v.roi.height; ++y) {
-          const uint8_t* f = fg.ptr<uint8_t>(y);
-          const float* dfg = dist_fg.ptr<float>(y);
-          const float* dbg = dist_bg.ptr<float>(y);
-          float* sd = v.signed_dist.ptr<float>(y);
-          for (int x = 0; x < v.roi.width; ++x) sd[x] = f[x] ? 0.5f - dbg[x] : dfg[x] - 0.5f;
-        }
+        SignedDistanceOfMask(fg, &v.signed_dist);
       }
     } catch (const cv::Exception& e) {
       errors[c] = "visual hull: distance transform of camera " + cameras[c].name + ": " + e.what();

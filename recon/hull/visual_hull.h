@@ -162,6 +162,14 @@ Result<Eigen::AlignedBox3d> CommonFieldOfView(const std::vector<Camera>& cameras
 inline constexpr double kSharedFieldTop = 2.2;
 Result<Eigen::AlignedBox3d> SharedFieldOfView(const std::vector<Camera>& cameras, int min_views);
 
+// The signed distance to the silhouette's edge that the carving interpolates, for every pixel of
+// `fg` (CV_8UC1, nonzero = foreground): 0.5 - (distance to the nearest background pixel) on
+// foreground, (distance to the nearest foreground pixel) - 0.5 on background, in pixels (CV_32F,
+// fg's size); exact Euclidean distances between pixel centres (the separable lower-envelope
+// transform of Felzenszwalb and Huttenlocher, in integers), over the pixels of `fg` only. Where
+// `fg` holds no pixel of the other kind, the distance is its diagonal plus one pixel.
+void SignedDistanceOfMask(const cv::Mat& fg, cv::Mat* signed_dist);
+
 // The visual hull of `masks` (one CV_8UC1 per camera, nonzero = foreground, of the camera's
 // size). Errors name the camera or option at fault.
 Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <map>
 #include <memory>
+#include <random>
 
 #include <opencv2/imgproc.hpp>
 
@@ -538,6 +539,60 @@ TEST(VisualHull, FastEvaluationGivesTheReferenceResult) {
 
   // Frame after frame on the same thread (the kept storage): a second call gives the same.
   ExpectSameAsReference(s.cameras, s.masks, TestOptions(), "strict, again");
+}
+
+// The signed distances the carving interpolates are the exact Euclidean distances that OpenCV's
+// precise transform gives (within float rounding of the square root), on random masks of blobs
+// and speckle at sizes with odd and single rows and columns, and on masks of one kind only
+// (the distance there is the mask's diagonal plus one pixel).
+TEST(VisualHull, SignedDistanceIsTheExactEuclideanDistance) {
+  std::mt19937 rng(17);
+  auto uniform = [&](int lo, int hi) { return std::uniform_int_distribution<int>(lo, hi)(rng); };
+  int compared = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    const cv::Size size(uniform(1, 160), uniform(1, 120));
+    cv::Mat fg = cv::Mat::zeros(size, CV_8UC1);
+    for (int b = uniform(0, 4); b > 0; --b) {
+      cv::ellipse(fg, cv::Point(uniform(0, size.width), uniform(0, size.height)),
+                  cv::Size(uniform(1, 40), uniform(1, 40)), uniform(0, 180), 0, 360, 255,
+                  cv::FILLED);
+    }
+    for (int p = uniform(0, 30); p > 0; --p) {
+      fg.at<uint8_t>(uniform(0, size.height - 1), uniform(0, size.width - 1)) ^= 255;
+    }
+    if (trial == 0) fg.setTo(255);
+    if (trial == 1) fg.setTo(0);
+    cv::Mat got;
+    SignedDistanceOfMask(fg, &got);
+    ASSERT_EQ(got.size(), size);
+    ASSERT_EQ(got.type(), CV_32F);
+    const int fg_count = cv::countNonZero(fg);
+    const float none =
+        static_cast<float>(std::sqrt(static_cast<double>(size.width) * size.width +
+                                     static_cast<double>(size.height) * size.height) +
+                           1);
+    if (fg_count == 0 || fg_count == size.area()) {
+      for (int y = 0; y < size.height; ++y) {
+        for (int x = 0; x < size.width; ++x) {
+          EXPECT_FLOAT_EQ(got.at<float>(y, x), fg_count == 0 ? none - 0.5f : 0.5f - none);
+        }
+      }
+      continue;
+    }
+    cv::Mat to_fg, to_bg;
+    cv::distanceTransform(fg == 0, to_fg, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
+    cv::distanceTransform(fg, to_bg, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
+    for (int y = 0; y < size.height; ++y) {
+      for (int x = 0; x < size.width; ++x) {
+        const bool f = fg.at<uint8_t>(y, x) != 0;
+        const float want = f ? 0.5f - to_bg.at<float>(y, x) : to_fg.at<float>(y, x) - 0.5f;
+        ASSERT_NEAR(got.at<float>(y, x), want, 1e-4f * std::max(1.0f, std::abs(want)))
+            << "trial " << trial << " pixel " << x << ", " << y << " of " << size;
+        ++compared;
+      }
+    }
+  }
+  EXPECT_GT(compared, 100000);
 }
 
 TEST(VisualHull, EmptyMasksGiveAnEmptyHull) {
