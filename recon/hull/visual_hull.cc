@@ -1268,10 +1268,22 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
     std::vector<double>().swap(grid_value);  // do not hold on to far more than needed
     std::vector<uint8_t>().swap(grid_state);
   }
-  grid_state.assign(num_points, 0);
   if (grid_value.size() < num_points) grid_value.resize(num_points);
+  grid_state.resize(num_points);
   grid.state = &grid_state;
-  for (const BlockOutput& o : outputs) {
+  // The states cleared and the blocks' outputs written in parallel: each block's cubes and
+  // samples lie inside the block, so no two write the same point.
+  constexpr size_t kClearChunk = size_t{1} << 20;
+  const int64_t chunks = static_cast<int64_t>((num_points + kClearChunk - 1) / kClearChunk);
+#pragma omp parallel for schedule(static)
+  for (int64_t c = 0; c < chunks; ++c) {
+    const size_t begin = static_cast<size_t>(c) * kClearChunk;
+    std::fill(grid_state.begin() + begin,
+              grid_state.begin() + std::min(num_points, begin + kClearChunk), uint8_t{0});
+  }
+#pragma omp parallel for schedule(dynamic, 8)
+  for (size_t b = 0; b < outputs.size(); ++b) {
+    const BlockOutput& o = outputs[b];
     for (const BlockOutput::Cube& c : o.inside) {
       const int k1 = std::min(c.lo[2] + c.size, lattice.dims[2]);
       const int j1 = std::min(c.lo[1] + c.size, lattice.dims[1]);
