@@ -55,7 +55,11 @@ struct Accuracy {
   std::string worst_segment_name;
   std::map<std::string, double> segment_error;  // "a-b" -> relative length error
   double surface_mean = 0, surface_p95 = 0;     // m, both directions pooled
+  // The posed model through the true cameras (truth/cameras) against the truth masks, and
+  // through the capture's own calibration (which the synthetic capture writes with an error of
+  // about 0.1 degrees and 3 mm, as a real calibration has), against the same masks.
   double min_view_iou = 1, mean_view_iou = 0;
+  double min_view_iou_calibrated = 1, mean_view_iou_calibrated = 0;
 };
 
 // Two-sided distances between two surfaces (m): every vertex of each to the other's closest point.
@@ -87,6 +91,9 @@ Accuracy Evaluate(const fs::path& capture_dir, const FitStageReport& report) {
   };
   auto cameras = ReadCaptureCalibration(capture_dir / "truth" / "cameras");
   EXPECT_TRUE(cameras.ok()) << cameras.status().ToString();
+  auto capture = Capture::Open(capture_dir);
+  EXPECT_TRUE(capture.ok()) << capture.status().ToString();
+  double iou_calibrated_sum = 0;
   const Skeleton& sk = report.body.skeleton;
   double joint_sum = 0;
   int joint_count = 0;
@@ -121,6 +128,16 @@ Accuracy Evaluate(const fs::path& capture_dir, const FitStageReport& report) {
         acc.min_view_iou = std::min(acc.min_view_iou, iou);
         iou_sum += iou;
         ++iou_count;
+        if (capture.ok()) {
+          const Result<int> c = capture->CameraIndex(cam.name);
+          EXPECT_TRUE(c.ok()) << cam.name;
+          if (c.ok()) {
+            const double calibrated =
+                MaskIoU(RasteriseSilhouette(capture->cameras()[*c], posed), truth_mask);
+            acc.min_view_iou_calibrated = std::min(acc.min_view_iou_calibrated, calibrated);
+            iou_calibrated_sum += calibrated;
+          }
+        }
       }
     }
   }
@@ -134,6 +151,7 @@ Accuracy Evaluate(const fs::path& capture_dir, const FitStageReport& report) {
     acc.joint_offset_free = sum / (differences.size() * sk.num_joints());
   }
   acc.mean_view_iou = iou_sum / std::max(1, iou_count);
+  acc.mean_view_iou_calibrated = iou_calibrated_sum / std::max(1, iou_count);
   if (!surface.empty()) {
     double s = 0;
     for (double d : surface) s += d;
@@ -158,9 +176,11 @@ Accuracy Evaluate(const fs::path& capture_dir, const FitStageReport& report) {
   }
   std::printf(
       "joint error mean %.1f mm; surface mean %.1f mm, p95 %.1f mm; worst segment %s %.1f%%; "
-      "truth-mask IoU min %.4f mean %.4f\n",
+      "truth-mask IoU min %.4f mean %.4f (through the capture's calibration: min %.4f mean "
+      "%.4f)\n",
       1000 * acc.joint_mean, 1000 * acc.surface_mean, 1000 * acc.surface_p95,
-      acc.worst_segment_name.c_str(), 100 * acc.worst_segment, acc.min_view_iou, acc.mean_view_iou);
+      acc.worst_segment_name.c_str(), 100 * acc.worst_segment, acc.min_view_iou, acc.mean_view_iou,
+      acc.min_view_iou_calibrated, acc.mean_view_iou_calibrated);
   return acc;
 }
 
@@ -197,9 +217,9 @@ TEST(FitStageTest, PersonalisesAFarFromDefaultTemplateSubject) {
        std::to_string(report->frames[0].frame) + ".png")));
   const Accuracy acc = Evaluate(so.out_dir, *report);
   // The requirements met today: mean joint-centre error at the fitted frames <= 25 mm (measured
-  // 10.6 mm), the personalised surface against the truth surface in the same pose, both
-  // directions, mean <= 8 mm and 95th percentile <= 20 mm (measured 4.6 and 13.8 mm), and the
-  // leg segments within 3% of the truth (measured 2.4% and 0.9%).
+  // 14.7 mm), the personalised surface against the truth surface in the same pose, both
+  // directions, mean <= 8 mm and 95th percentile <= 20 mm (measured 5.0 and 14.8 mm), and the
+  // leg segments within 3% of the truth (measured 2.8% and 1.1%).
   EXPECT_LE(acc.joint_mean, 0.025);
   EXPECT_LE(acc.surface_mean, 0.008);
   EXPECT_LE(acc.surface_p95, 0.020);
@@ -208,9 +228,13 @@ TEST(FitStageTest, PersonalisesAFarFromDefaultTemplateSubject) {
     EXPECT_LE(acc.segment_error.at(segment), 0.03) << segment;
   }
   // Not met yet, so printed above rather than asserted: the arm and trunk segments within 3%
-  // (measured: upper arms +1.6%, forearms -7.0%, pelvis to neck +3.1%: where a straight arm
-  // bends is poorly seen), and IoU >= 0.97 in every view against the truth masks (measured min
-  // 0.931, mean 0.953; the written calibration is off by 0.1 degrees and 3 mm, about a pixel).
+  // (measured over these 5 fit frames: upper arms -7.0%, forearms -20.9%, pelvis to neck
+  // +4.4%), and IoU >= 0.97 in every view against the truth masks (measured min 0.926, mean
+  // 0.946 through the true cameras; min 0.918, mean 0.938 through the capture's own
+  // calibration, so the shortfall is the fit's, not the calibration's). Where a nearly straight
+  // arm bends is poorly seen, and the inside-hull term pulls the arms in: the hull of masks
+  // with a calibration error of 0.1 degrees and 3 mm leaves 15-40% of the truth surface's
+  // vertices more than 5 mm outside it, and mask noise leaves hands and forearms 30-40 mm out.
 }
 
 // The MakeHuman body (another mesh, rig and proportions than the template's) walking CMU clip
