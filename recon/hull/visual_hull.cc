@@ -1322,7 +1322,8 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
   std::vector<std::vector<std::array<int, 3>>> layer_cubes(gz - 1);
 #pragma omp parallel for schedule(dynamic)
   for (int k = 0; k < gz - 1; ++k) {
-    std::vector<uint8_t> any(gx), all(gx);
+    // Eight bytes of padding, so that the words below may read past the row's end.
+    std::vector<uint8_t> any(gx + 8, 0), all(gx + 8, 0);
     for (int j = 0; j + 1 < gy; ++j) {
       if (!(row_inside[j + gy * k] | row_inside[j + 1 + gy * k] | row_inside[j + gy * (k + 1)] |
             row_inside[j + 1 + gy * (k + 1)])) {
@@ -1335,9 +1336,31 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
         any[i] = (r[0][i] | r[1][i] | r[2][i] | r[3][i]) & HullGrid::kInside;
         all[i] = r[0][i] & r[1][i] & r[2][i] & r[3][i] & HullGrid::kInside;
       }
+      // Cube i is mixed when (any[i] | any[i + 1]) and not (all[i] & all[i + 1]): eight cubes a
+      // word (the flags are 0 or kInside, 1, in the low bit of each byte), in the order of i.
+      static_assert(HullGrid::kInside == 1, "the flags are the bytes' low bits");
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+      constexpr uint64_t kLowBits = 0x0101010101010101ull;
+      for (int i = 0; i + 1 < gx; i += 8) {
+        uint64_t a0, a1, l0, l1;
+        std::memcpy(&a0, &any[i], 8);
+        std::memcpy(&a1, &any[i + 1], 8);
+        std::memcpy(&l0, &all[i], 8);
+        std::memcpy(&l1, &all[i + 1], 8);
+        uint64_t mixed = (a0 | a1) & ~(l0 & l1) & kLowBits;
+        const int left = gx - 1 - i;  // cubes from i to the row's last
+        if (left < 8) mixed &= (uint64_t{1} << (8 * left)) - 1;
+        while (mixed != 0) {
+          const int b = __builtin_ctzll(mixed) / 8;
+          layer_cubes[k].push_back({i + b, j, k});
+          mixed &= mixed - 1;
+        }
+      }
+#else
       for (int i = 0; i + 1 < gx; ++i) {
         if ((any[i] | any[i + 1]) && !(all[i] & all[i + 1])) layer_cubes[k].push_back({i, j, k});
       }
+#endif
     }
   }
   constexpr uint8_t kQueued = 4;  // in a batch, the field not yet there
