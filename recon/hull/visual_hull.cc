@@ -153,6 +153,35 @@ void SquaredDistance1D(const int64_t* f, int n, int64_t* out, int* v, int64_t* n
   }
 }
 
+// The enclosed volume and the area of a closed mesh (SignedVolume and SurfaceArea of
+// model/geometry.h), in parallel: the faces in fixed chunks of 16384, whose sums are added in
+// chunk order, so that the result does not depend on the threads.
+void VolumeAndArea(const TriMesh& mesh, double* volume, double* area) {
+  constexpr int kChunk = 16384;
+  const int n = mesh.num_faces();
+  const int chunks = (n + kChunk - 1) / kChunk;
+  std::vector<double> vol(chunks, 0.0), ar(chunks, 0.0);
+#pragma omp parallel for schedule(static)
+  for (int c = 0; c < chunks; ++c) {
+    double v = 0, a = 0;
+    for (int f = c * kChunk; f < std::min(n, (c + 1) * kChunk); ++f) {
+      const Vec3 p = mesh.V.row(mesh.F(f, 0)), q = mesh.V.row(mesh.F(f, 1)),
+                 r = mesh.V.row(mesh.F(f, 2));
+      v += p.dot(q.cross(r));
+      a += 0.5 * (q - p).cross(r - p).norm();
+    }
+    vol[c] = v;
+    ar[c] = a;
+  }
+  double v = 0, a = 0;
+  for (int c = 0; c < chunks; ++c) {
+    v += vol[c];
+    a += ar[c];
+  }
+  *volume = v / 6.0;
+  *area = a;
+}
+
 }  // namespace
 
 void SignedDistanceOfMask(const cv::Mat& fg, cv::Mat* signed_dist) {
@@ -1468,8 +1497,7 @@ Result<HullResult> ComputeVisualHull(const std::vector<Camera>& cameras,
   }
 
   result.mesh = std::move(mesh);
-  result.volume = SignedVolume(result.mesh);
-  result.area = SurfaceArea(result.mesh);
+  VolumeAndArea(result.mesh, &result.volume, &result.area);
   result.timings.total = Seconds(t_start);
   return result;
 }
