@@ -97,10 +97,10 @@ SilhouetteOptions ScaledToImage(const SilhouetteOptions& options, cv::Size size)
 // (B+G+R of image) / (B+G+R of plate), skipping dark and saturated pixels. A subject covering
 // less than half the usable pixels does not move the median. The pixels are those of every
 // GainRowStep(size)-th row from the first: at least kGainSamplePixels of them, all rows of an
-// image of fewer than twice that (a quarter of the rows of a 1024 x 1024 view, which estimates
-// the median of a whole image to about 1e-3; the histogram alone costs as much as the
-// differencing of every pixel). Returns 1 when fewer than 100 pixels are usable.
-inline constexpr int kGainSamplePixels = 1 << 18;
+// image of fewer than twice that (an eighth of the rows of a 1024 x 1024 view, which estimates
+// the median of a whole image to about 1e-3; a pixel of the histogram costs four times as much
+// as a pixel of the differencing). Returns 1 when fewer than 100 pixels are usable.
+inline constexpr int kGainSamplePixels = 1 << 17;
 int GainRowStep(cv::Size size);
 double EstimateGain(const cv::Mat& image, const cv::Mat& plate);
 

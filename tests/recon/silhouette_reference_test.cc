@@ -119,7 +119,7 @@ cv::Mat ReferenceCleanMask(const cv::Mat& raw, const SilhouetteOptions& given) {
 }
 
 // EstimateGain pixel by pixel: the median of the brightness ratios from a histogram, over every
-// `step`-th row; by default (0) EstimateGain's step, one row in max(1, pixels / 2^18).
+// `step`-th row; by default (0) EstimateGain's step, one row in max(1, pixels / 2^17).
 double ReferenceEstimateGain(const cv::Mat& image, const cv::Mat& plate, int step = 0) {
   constexpr int kBins = 4096;
   constexpr double kMaxRatio = 4.0;
@@ -127,7 +127,7 @@ double ReferenceEstimateGain(const cv::Mat& image, const cv::Mat& plate, int ste
   int count = 0;
   if (step == 0) {
     const int64_t pixels = static_cast<int64_t>(image.rows) * image.cols;
-    step = static_cast<int>(std::max<int64_t>(1, pixels / (1 << 18)));
+    step = static_cast<int>(std::max<int64_t>(1, pixels / (1 << 17)));
   }
   for (int y = 0; y < image.rows; y += step) {
     for (int x = 0; x < image.cols; ++x) {
@@ -516,13 +516,13 @@ SilhouetteOptions RandomPlateOptions(int trial, std::mt19937& rng) {
 }
 
 // Views of 1024 x 1024 and of 1000 x 1100 (a row count that is not a multiple of the step):
-// EstimateGain reads every 4th row, bit for bit as the reference does, and its median is that of
+// EstimateGain reads every 8th row, bit for bit as the reference does, and its median is that of
 // every pixel to within 2e-3 (the histogram's resolution is 1e-3) and the frame's gain to 0.02.
 TEST(PlateReferenceTest, GainOfALargeViewFromEveryFewRowsIsTheWholeImages) {
   std::mt19937 rng(5);
-  EXPECT_EQ(GainRowStep(cv::Size(1024, 1024)), 4);
-  EXPECT_EQ(GainRowStep(cv::Size(1000, 1100)), 4);
-  EXPECT_EQ(GainRowStep(cv::Size(512, 1023)), 1);
+  EXPECT_EQ(GainRowStep(cv::Size(1024, 1024)), 8);
+  EXPECT_EQ(GainRowStep(cv::Size(1000, 1100)), 8);
+  EXPECT_EQ(GainRowStep(cv::Size(512, 511)), 1);
   for (const cv::Size size : {cv::Size(1024, 1024), cv::Size(1000, 1100)}) {
     for (const double gain : {0.82, 1.0, 1.21}) {
       const PlateAndFrame pf = RandomPlateAndFrame(size, gain, rng);
