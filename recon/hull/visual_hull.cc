@@ -465,6 +465,10 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
   thread_local std::vector<double> products, estimates;
   products.resize(static_cast<size_t>(kFieldBatch) * 64);
   estimates.resize(static_cast<size_t>(kFieldBatch) * 64);
+  // The storage's addresses, once: through the thread-local vectors themselves, every store
+  // below would look them up again.
+  double* const product = products.data();
+  double* const estimate = estimates.data();
   for (int p = 0; p < num_points; ++p) {
     seen[p] = 0;
     largest[p] = -std::numeric_limits<double>::infinity();
@@ -478,17 +482,17 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
       Eigen::Vector2d px;
       double depth;
       if (!ProjectLatticePoint(v, l, points[p][0], points[p][1], points[p][2], &px, &depth)) {
-        estimates[at] = kUnseen;
+        estimate[at] = kUnseen;
         continue;
       }
       const double x = SignedDistanceAt(v, px) * depth;
       if (tolerance == 0) {
-        products[at] = x;
+        product[at] = x;
         const double e = x * inv_focal;
-        estimates[at] = e;
+        estimate[at] = e;
         largest[p] = std::max(largest[p], e);
       } else {
-        products[static_cast<size_t>(p) * n + seen[p]] = x / v.focal;
+        product[static_cast<size_t>(p) * n + seen[p]] = x / v.focal;
       }
       ++seen[p];
     }
@@ -504,13 +508,13 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
       double best = kUnseen;
       const size_t row = static_cast<size_t>(p) * n;
       for (int vi = 0; vi < n; ++vi) {
-        if (estimates[row + vi] >= threshold) {
-          best = std::max(best, products[row + vi] / views[vi].focal);
+        if (estimate[row + vi] >= threshold) {
+          best = std::max(best, product[row + vi] / views[vi].focal);
         }
       }
       values[p] = best;
     } else {
-      double* first = &products[static_cast<size_t>(p) * n];
+      double* first = &product[static_cast<size_t>(p) * n];
       std::nth_element(first, first + tolerance, first + seen[p], std::greater<double>());
       values[p] = first[tolerance];
     }
