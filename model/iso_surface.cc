@@ -93,6 +93,11 @@ struct CubeCases {
     std::vector<std::array<uint8_t, 3>> triangles;
   };
   Case cases[256];
+  // The directions (lo ^ hi) of the edges the cases use, numbered: code_slot[code] is the
+  // direction's place in a sample's edge cache, -1 if unused; num_codes of them (3 for cubes,
+  // the axes; 7 for tetrahedra, with the diagonals).
+  int code_slot[8];
+  int num_codes = 0;
 
   explicit CubeCases(IsoSurfaceMethod method) {
     for (int mask = 1; mask < 255; ++mask) {
@@ -102,6 +107,11 @@ struct CubeCases {
         BuildCube(mask);
       }
     }
+    bool used[8] = {};
+    for (const Case& c : cases) {
+      for (const Edge& e : c.edges) used[e.lo ^ e.hi] = true;
+    }
+    for (int code = 0; code < 8; ++code) code_slot[code] = used[code] ? num_codes++ : -1;
   }
 
   // The triangle through cube edges (a0, b0), (a1, b1), (a2, b2) (corner pairs in any order).
@@ -251,16 +261,19 @@ const CubeCases& Cases(IsoSurfaceMethod method) {
 // reused two layers later without being cleared.
 class LayerCaches {
  public:
-  // Prepares the caches for a lattice of nx * ny samples a layer and nz layers.
-  void Begin(int nx, int ny, int nz) {
+  // Prepares the caches for a lattice of nx * ny samples a layer and nz layers, with
+  // `num_codes` edge directions a sample (CubeCases::num_codes). The entries are packed (a
+  // sample's value and stamp together, only the directions used), so that two layers of a
+  // person's hull at 5 mm (19k samples a layer) stay in a core's cache.
+  void Begin(int nx, int ny, int nz, int num_codes) {
     const size_t layer_size = static_cast<size_t>(nx) * ny;
-    if (layer_size != layer_size_ || nx != nx_ ||
+    if (layer_size != layer_size_ || nx != nx_ || num_codes != num_codes_ ||
         epoch_ > std::numeric_limits<int>::max() / 2 - nz - 2) {
       nx_ = nx;
       layer_size_ = layer_size;
-      value_layer_.assign(2 * layer_size_, -1);
-      value_.assign(2 * layer_size_, 0.0);
-      edges_.assign(2 * layer_size_ * 8, EdgeEntry{-1, -1});
+      num_codes_ = num_codes;
+      values_.assign(2 * layer_size_, ValueEntry{-1, 0.0});
+      edges_.assign(2 * layer_size_ * num_codes_, EdgeEntry{-1, -1});
       epoch_ = 0;
     } else {
       epoch_ += last_nz_ + 2;  // above every layer stamped so far
@@ -273,32 +286,35 @@ class LayerCaches {
   }
   // The cached value of sample (i, j, z), or nullptr.
   double* Value(int i, int j, int z) {
-    const size_t s = Slot(i, j, z);
-    return value_layer_[s] == epoch_ + z ? &value_[s] : nullptr;
+    ValueEntry& e = values_[Slot(i, j, z)];
+    return e.layer == epoch_ + z ? &e.value : nullptr;
   }
   double Store(int i, int j, int z, double v) {
-    const size_t s = Slot(i, j, z);
-    value_layer_[s] = epoch_ + z;
-    value_[s] = v;
+    values_[Slot(i, j, z)] = {epoch_ + z, v};
     return v;
   }
-  // The vertex id of the edge of direction `code` whose lower sample is (i, j, z); -1 if none.
-  int& EdgeId(int i, int j, int z, int code) {
-    EdgeEntry& e = edges_[Slot(i, j, z) * 8 + code];
+  // The vertex id of the edge of direction slot `code_slot` (CubeCases::code_slot) whose lower
+  // sample is (i, j, z); -1 if none.
+  int& EdgeId(int i, int j, int z, int code_slot) {
+    EdgeEntry& e = edges_[Slot(i, j, z) * num_codes_ + code_slot];
     if (e.layer != epoch_ + z) e = {epoch_ + z, -1};
     return e.id;
   }
 
  private:
+  struct ValueEntry {
+    int layer;
+    double value;
+  };
   struct EdgeEntry {
     int layer;
     int id;
   };
   int nx_ = 0;
   size_t layer_size_ = 0;
+  int num_codes_ = 0;
   int epoch_ = 0, last_nz_ = 0;
-  std::vector<int> value_layer_;
-  std::vector<double> value_;
+  std::vector<ValueEntry> values_;
   std::vector<EdgeEntry> edges_;
 };
 
@@ -319,7 +335,7 @@ void MarchCubes(const SampleLattice& lattice, const std::array<int, 3>* begin,
                 SlabOutput* out) {
   const int nx = lattice.dims[0], ny = lattice.dims[1], nz = lattice.dims[2];
   LayerCaches& cache = out->cache;
-  cache.Begin(nx, ny, nz);
+  cache.Begin(nx, ny, nz, cases.num_codes);
   std::vector<double>& vertices = out->vertices;
   std::vector<int>& faces = out->faces;
   vertices.clear();
@@ -349,7 +365,7 @@ void MarchCubes(const SampleLattice& lattice, const std::array<int, 3>* begin,
       const int a = cube.edges[e].lo, b = cube.edges[e].hi;
       const int li = i + (a & 1), lj = j + ((a >> 1) & 1), lk = k + ((a >> 2) & 1);
       const int code = a ^ b;
-      int& id = cache.EdgeId(li, lj, lk, code);
+      int& id = cache.EdgeId(li, lj, lk, cases.code_slot[code]);
       if (id < 0) {
         const Vec3 pa = lattice.origin + lattice.spacing * Vec3(li, lj, lk);
         const Vec3 pb = lattice.origin +
