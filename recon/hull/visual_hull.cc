@@ -187,33 +187,26 @@ void VolumeAndArea(const TriMesh& mesh, double* volume, double* area) {
 void SignedDistanceOfMask(const cv::Mat& fg, cv::Mat* signed_dist) {
   const int w = fg.cols, h = fg.rows;
   signed_dist->create(h, w, CV_32F);
-  // Per pixel, the squared distance along its column to the nearest pixel of the other kind.
-  std::vector<int64_t> column(static_cast<size_t>(w) * h);
-  // Down the columns, then up: the nearest of the other kind above and below (the last row of
-  // each kind seen, per column).
-  std::vector<int> last_fg(w, -1), last_bg(w, -1);
-  for (int y = 0; y < h; ++y) {
-    const uint8_t* row = fg.ptr<uint8_t>(y);
-    int64_t* c = &column[static_cast<size_t>(y) * w];
-    for (int x = 0; x < w; ++x) {
-      const bool f = row[x] != 0;
-      (f ? last_fg : last_bg)[x] = y;
-      const int other = f ? last_bg[x] : last_fg[x];
-      c[x] = other < 0 ? kNoPixel : static_cast<int64_t>(y - other) * (y - other);
+  // Per pixel, the squared distance along its column to the nearest pixel of the other kind:
+  // down the columns, then up, each pass keeping the last row of each kind seen per column.
+  std::vector<int64_t> column(static_cast<size_t>(w) * h, kNoPixel);
+  std::vector<int> last_fg(w), last_bg(w);
+  auto scan = [&](int first, int end, int step) {
+    std::fill(last_fg.begin(), last_fg.end(), -1);
+    std::fill(last_bg.begin(), last_bg.end(), -1);
+    for (int y = first; y != end; y += step) {
+      const uint8_t* row = fg.ptr<uint8_t>(y);
+      int64_t* c = &column[static_cast<size_t>(y) * w];
+      for (int x = 0; x < w; ++x) {
+        const bool f = row[x] != 0;
+        (f ? last_fg : last_bg)[x] = y;
+        const int other = f ? last_bg[x] : last_fg[x];
+        if (other >= 0) c[x] = std::min(c[x], static_cast<int64_t>(other - y) * (other - y));
+      }
     }
-  }
-  std::fill(last_fg.begin(), last_fg.end(), -1);
-  std::fill(last_bg.begin(), last_bg.end(), -1);
-  for (int y = h - 1; y >= 0; --y) {
-    const uint8_t* row = fg.ptr<uint8_t>(y);
-    int64_t* c = &column[static_cast<size_t>(y) * w];
-    for (int x = 0; x < w; ++x) {
-      const bool f = row[x] != 0;
-      (f ? last_fg : last_bg)[x] = y;
-      const int other = f ? last_bg[x] : last_fg[x];
-      if (other >= 0) c[x] = std::min(c[x], static_cast<int64_t>(other - y) * (other - y));
-    }
-  }
+  };
+  scan(0, h, 1);
+  scan(h - 1, -1, -1);
   // Along the rows, once for the foreground pixels (to the background) and once for the
   // background ones.
   const float none =
