@@ -551,11 +551,9 @@ void ForegroundRow(const uint8_t* image, const uint8_t* plate, int width, const 
                    uint8_t* out) {
   int x = 0;
 #if MOCAP_FOREGROUND_AVX2
-  if (HasAvx2()) {
-    x = ForegroundRowAvx2(image, plate, width, t, out);
-    for (; x < width; ++x) out[x] = ForegroundPixel(image + 3 * x, plate + 3 * x, t) ? 255 : 0;
-    return;
-  }
+  // Fewer than 8 pixels are left after it, so the 16-pixel loop below does nothing and the
+  // scalar loop at the end takes the rest.
+  if (HasAvx2()) x = ForegroundRowAvx2(image, plate, width, t, out);
 #endif
 #if CV_SIMD128
   const cv::v_float32x4 inv_gain = cv::v_setall_f32(t.inv_gain), one = cv::v_setall_f32(1.0f);
