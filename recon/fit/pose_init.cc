@@ -882,7 +882,11 @@ Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTar
   const Eigen::VectorXd moved = SearchLimbsFrom(model, cost_of, Limbs(DofIndex(model.skeleton)), q,
                                                 margin, threads, &searched, &r.scored);
   if (!(searched < cost)) return r;
-  auto refined = refiner->Refine(moved, fit, refine);
+  // Without the temporal term: its reference (tracking's prediction) is the pose that lost the
+  // limb, and it would pull the limb back there.
+  PoseRefineOptions on_data = refine;
+  on_data.temporal_weight = 0;
+  auto refined = refiner->Refine(moved, fit, on_data);
   if (!refined.ok()) return refined.status().WithContext("limb search");
   r.refined = true;
   const double refined_cost = cost_of(refined->q);

@@ -120,8 +120,9 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
 // a limb may have been lost): the limb search scored on `target` at the search resolution, from
 // q's cost `cost` (negative: scored here), keeping a change that lowers it by more than
 // `margin` (in [0, 1)); when a limb moved, the pose is refined on `fit` with `refine` by
-// `refiner` (a refiner of `model`) and kept if its cost is still lower than q's. `threads` for
-// the scoring, 0 = all.
+// `refiner` (a refiner of `model`) and kept if its cost is still lower than q's. That refinement
+// has no temporal term (refine.temporal_weight is taken as 0): a reference in `fit`, such as
+// tracking's prediction, is the pose that lost the limb. `threads` for the scoring, 0 = all.
 struct LimbSearchResult {
   Eigen::VectorXd q;            // the pose kept: q itself unless `moved`
   bool moved = false;           // a limb moved and the refined pose scored better

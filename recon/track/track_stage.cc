@@ -165,7 +165,10 @@ TrackStageOptions::TrackStageOptions() {
   // frame's time (track_benchmark, 400 frames: 6.7 ms a frame of key frames against 10.7), and
   // a key pose with a wrong limb does not replace a tracked pose that agrees better. On the
   // accuracy benchmark only the two MakeHuman 131_01 clips changed, one 3.0 mm worse without it
-  // and the other 3.4 mm better.
+  // and the other 3.4 mm better. With the tracked frames' limb search on (limb_search), adding it
+  // moved the three 131_01 clips by -1.6 to +1.7 mm (far template 25.5 -> 23.9, MakeHuman 35.1
+  // -> 34.9, MakeHuman with a target 32.4 -> 34.1) and track_benchmark's 400-frame clip from
+  // 20.0 to 24.5 ms a frame.
   init.search_limbs = false;
   // Of the finalists and their mirror images, only those that score nearly as well as the best
   // after a brief refinement, and are not the same pose as a better one, are refined fully:

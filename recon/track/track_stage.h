@@ -72,10 +72,14 @@ struct TrackStageOptions {
   // limb_search_wait frames (>= 1, default 5); the result is kept if its IoU is higher. A limb
   // swung faster than the prediction follows ends further from it than the correspondences
   // reach, and the rest of the body still agrees well enough that no key frame is due.
-  // Default off: each search scores about 860 poses (0.45 s). On the accuracy benchmark it
-  // bettered only template_far 131_01 (MPJPE 24.1 -> 22.9 mm) and made its tracking 70% slower
-  // (12.1 -> 20.7 s); on track_benchmark's 400-frame clip it cost 17 ms a frame for no change.
-  bool limb_search = false;
+  // The searched pose is refined without the temporal term (SearchLimbs), whose reference, the
+  // prediction, is the pose that lost the limb. Default on. Each search scores about 860 poses
+  // (0.4 s). On the accuracy benchmark the 131_01 clips, where the subject crouches and folds an
+  // arm, improved: MPJPE 38.2 -> 35.1 mm (MakeHuman), 36.4 -> 32.4 (MakeHuman with a target),
+  // 26.6 -> 25.5 (far template), their worst frames 73.0 / 70.2 -> 50.7 / 50.7 mm; every other
+  // case stayed within 0.1 mm. Their tracking took 6.5-7.1 s -> 11.4-15.9 s for 249 frames;
+  // track_benchmark's 400-frame clip 18.7 -> 20.0 ms a frame.
+  bool limb_search = true;
   double limb_search_drop = 0.03;
   int limb_search_window = 10;
   int limb_search_wait = 5;

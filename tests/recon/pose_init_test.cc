@@ -387,6 +387,54 @@ TEST_F(PoseInitTest, SearchLimbsBringsBackALimbMovedFarFromItsPlace) {
           .ok());
 }
 
+// As tracking calls it: the frame's data carry the prediction as the temporal reference, and the
+// prediction is the pose that lost the limb. The searched limb is refined on the data alone, so
+// the reference does not pull it back.
+TEST_F(PoseInitTest, SearchLimbsFromTrackingIsNotHeldByThePrediction) {
+  const Skeleton& sk = body_->skeleton;
+  const std::vector<std::string> names = sk.DofNames();
+  auto dof = [&](const std::string& name) {
+    const auto it = std::find(names.begin(), names.end(), name);
+    EXPECT_NE(it, names.end()) << name;
+    return static_cast<int>(it - names.begin());
+  };
+  Eigen::VectorXd truth = (*poses_)[30];
+  truth[0] = 0.2;
+  truth[1] = -0.1;
+  truth[3] = 1.3;
+  const Frame frame = MakeFrame(truth, *cameras_);
+  ASSERT_NE(frame.caster, nullptr);
+  ASSERT_NE(frame.target, nullptr);
+  auto refiner = PoseRefiner::Create(*body_);
+  ASSERT_TRUE(refiner.ok()) << refiner.status().ToString();
+  // Tracking's solve, lengthened as it is for the limb search (recon/track/track_stage.cc).
+  const TrackStageOptions track;
+  PoseRefineOptions refine = track.refine;
+  refine.outer_iterations = std::max(refine.outer_iterations, track.rescue_passes);
+  refine.solver_iterations = std::max(refine.solver_iterations, 15);
+  ASSERT_GT(refine.temporal_weight, 0);
+  const std::vector<std::pair<const char*, std::vector<std::pair<std::string, double>>>> moves = {
+      {"right arm forwards", {{"right_shoulder.flexion", 1.6}}},
+      {"left arm raised", {{"left_shoulder.abduction", 2.0}, {"left_elbow.flexion", 1.0}}},
+  };
+  for (const auto& [label, values] : moves) {
+    Eigen::VectorXd lost = truth;
+    for (const auto& [name, value] : values) lost[dof(name)] = value;
+    lost = sk.Clamp(lost);
+    PoseFitData fit = MakePoseFitData(&frame.hull.mesh, frame.caster.get(), *frame.target);
+    fit.temporal_reference = &lost;
+    auto r = SearchLimbs(*body_, *frame.target, fit, lost, -1.0, track.init.limb_margin, refine, 0,
+                         refiner->get());
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    const double before = JointError(lost, truth), after = JointError(r->q, truth);
+    std::printf("%s, predicted there: joint error %.1f mm -> %.1f mm\n", label, 1000 * before,
+                1000 * after);
+    EXPECT_GT(before, 0.04) << label;
+    EXPECT_TRUE(r->moved) << label;
+    EXPECT_LT(after, 0.015) << label;
+  }
+}
+
 TEST_F(PoseInitTest, MissingInputsAreErrors) {
   PoseInitData data;
   auto r = InitialisePose(*body_, data);

@@ -464,7 +464,7 @@ TEST(TrackStageTest, ACutInTheMotionIsNotExtrapolated) {
   EXPECT_GE(acc.valid_share, 1.0);
 }
 
-// The limb search on tracked frames (off by default), made to run wherever a frame agrees less
+// The limb search on tracked frames (on by default), made to run wherever a frame agrees less
 // than the best of the frames before it: it runs at most every limb_search_wait frames, moves a
 // limb only for a higher IoU, and the accuracy bounds hold as without it.
 TEST(TrackStageTest, TheLimbSearchOnTrackedFramesKeepsTheBounds) {

@@ -56,6 +56,7 @@ void AddRunCommand(CLI::App& app, Context& context) {
   auto no_contacts = std::make_shared<bool>(false);
   auto no_limb_search = std::make_shared<bool>(false);
   auto track_limb_search = std::make_shared<bool>(false);
+  auto no_track_limb_search = std::make_shared<bool>(false);
   AddCaptureFlags(cmd, flags.get());
   cmd->add_option("--out", *out, "result folder")->required();
   cmd->add_option("--fit-frames", opts->fit.fit_frames,
@@ -103,41 +104,44 @@ void AddRunCommand(CLI::App& app, Context& context) {
   cmd->add_flag("--no-limb-search", *no_limb_search,
                 "do not search each arm and leg on its own after a pose from nothing at the "
                 "fit frames");
+  cmd->add_flag("--no-track-limb-search", *no_track_limb_search,
+                "do not search each arm and leg on its own where a tracked frame's agreement "
+                "drops");
   cmd->add_flag("--track-limb-search", *track_limb_search,
-                "also search each arm and leg after a key frame's pose from nothing and where a "
-                "tracked frame's agreement drops (slower)");
+                "also search each arm and leg after a key frame's pose from nothing (slower)");
   cmd->add_flag("--image-motion", opts->track.image_motion,
                 "add the image-motion (optical-flow) term to tracking");
   cmd->add_flag("--hulls", opts->write_hulls, "also write hulls/NNNNNN.ply");
   cmd->add_flag("--resume", opts->resume,
                 "reuse the fit (body.glb, fit.json) of an earlier run into the same folder");
-  cmd->callback(
-      [flags, opts, out, masks_from, no_contacts, no_limb_search, track_limb_search, &context] {
-        auto co = ToCaptureOptions(*flags);
-        if (!co.ok()) {
-          std::cerr << "mocap run: " << co.status().message() << "\n";
-          context.exit_code = 2;
-          return;
-        }
-        PipelineOptions o = *opts;
-        o.kind = PipelineKind::kMotion;
-        o.capture_dir = flags->capture_dir;
-        o.capture = *co;
-        o.out_dir = *out;
-        o.fit.candidate_frames = std::max(o.fit.candidate_frames, o.fit.fit_frames);
-        o.fit.hull.tolerance = o.track.hull.tolerance;
-        const MaskSource source = ToMaskSource(*masks_from);
-        o.fit.masks_from = o.track.masks_from = source;
-        o.track.floor_contacts = !*no_contacts;
-        if (*no_limb_search) o.fit.init.search_limbs = false;
-        o.track.limb_search = o.track.init.search_limbs = *track_limb_search;
-        if (const Status valid = o.Validate(); !valid.ok()) {
-          std::cerr << "mocap run: " << valid.message() << "\n";
-          context.exit_code = 2;
-          return;
-        }
-        context.exit_code = RunPipelineOnTerminal(o, context, "mocap run");
-      });
+  cmd->callback([flags, opts, out, masks_from, no_contacts, no_limb_search, track_limb_search,
+                 no_track_limb_search, &context] {
+    auto co = ToCaptureOptions(*flags);
+    if (!co.ok()) {
+      std::cerr << "mocap run: " << co.status().message() << "\n";
+      context.exit_code = 2;
+      return;
+    }
+    PipelineOptions o = *opts;
+    o.kind = PipelineKind::kMotion;
+    o.capture_dir = flags->capture_dir;
+    o.capture = *co;
+    o.out_dir = *out;
+    o.fit.candidate_frames = std::max(o.fit.candidate_frames, o.fit.fit_frames);
+    o.fit.hull.tolerance = o.track.hull.tolerance;
+    const MaskSource source = ToMaskSource(*masks_from);
+    o.fit.masks_from = o.track.masks_from = source;
+    o.track.floor_contacts = !*no_contacts;
+    if (*no_limb_search) o.fit.init.search_limbs = false;
+    if (*no_track_limb_search) o.track.limb_search = false;
+    if (*track_limb_search) o.track.init.search_limbs = true;
+    if (const Status valid = o.Validate(); !valid.ok()) {
+      std::cerr << "mocap run: " << valid.message() << "\n";
+      context.exit_code = 2;
+      return;
+    }
+    context.exit_code = RunPipelineOnTerminal(o, context, "mocap run");
+  });
 }
 
 }  // namespace mocap::cli
