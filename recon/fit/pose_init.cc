@@ -215,8 +215,16 @@ Eigen::VectorXd SolveIk(const Skeleton& skeleton, const Eigen::VectorXd& q0,
 struct LimbDofs {
   int swing_a = -1, swing_b = -1, twist = -1, bend = -1;
   std::vector<double> a_values, b_values;  // swing grid
-  std::vector<double> bends;               // distal hinge, second stage
-  std::vector<double> twists;              // twist offsets from the current value, second stage
+  // The distal hinge in the first stage besides its current value and straight: a limb folded
+  // tight lies where neither of those puts it (a forearm raised to the chest while the upper
+  // arm hangs). The arms' 140 degrees (and 140 among the second stage's bends): on the accuracy
+  // benchmark, far template 131_01, whose subject crouches with the right elbow at 134-139
+  // degrees, MPJPE 25.5 -> 22.5 mm, and over the 11 cases' 110 fit frames the mean joint error
+  // 30.6 -> 30.1 mm (MakeHuman 131_01 rose 35.1 -> 36.8 mm, a fit frame more with an arm on
+  // the wrong side of the body); 858 -> 1058 poses a search.
+  std::vector<double> folded;
+  std::vector<double> bends;   // distal hinge, second stage
+  std::vector<double> twists;  // twist offsets from the current value, second stage
 };
 
 std::vector<double> Degrees(std::initializer_list<double> degrees) {
@@ -241,7 +249,8 @@ std::vector<LimbDofs> Limbs(const std::unordered_map<std::string, int>& dof) {
     arm.bend = find(p + "elbow.flexion");
     arm.a_values = Degrees({-50, -30, -10, 10, 30, 50, 70, 90, 110, 130});
     arm.b_values = Degrees({-60, -30, 0, 30, 60, 90, 120, 150});
-    arm.bends = Degrees({0, 30, 60, 90, 120});
+    arm.folded = Degrees({140});
+    arm.bends = Degrees({0, 30, 60, 90, 120, 140});
     arm.twists = Degrees({-60, -30, 0, 30, 60});
     LimbDofs leg;
     leg.swing_a = find(p + "hip.flexion");
@@ -324,12 +333,14 @@ Eigen::VectorXd SearchLimbsFrom(const BodyModel& model, const SearchCost& cost_o
     if (i >= 0) q = trials[i];
   }
   for (const LimbDofs& limb : limbs) {
-    // Stage 1: the swing grid, with the distal joint as it is and straight.
+    // Stage 1: the swing grid, with the distal joint as it is, straight and folded.
     std::vector<Eigen::VectorXd> trials;
     std::vector<std::pair<double, double>> swings;
+    std::vector<double> bends = {q[limb.bend], 0.0};
+    bends.insert(bends.end(), limb.folded.begin(), limb.folded.end());
     for (const double a : limb.a_values) {
       for (const double b : limb.b_values) {
-        for (const double bend : {q[limb.bend], 0.0}) {
+        for (const double bend : bends) {
           Eigen::VectorXd t = q;
           t[limb.swing_a] = a;
           t[limb.swing_b] = b;

@@ -161,8 +161,8 @@ TrackStageOptions::TrackStageOptions() {
   // 19.7 ms a frame against 22.2).
   refine.line_search = false;
   init.headings = 12;
-  // Key frames' poses from nothing without the limb search: its 860 poses are 40% of a key
-  // frame's time (track_benchmark, 400 frames: 6.7 ms a frame of key frames against 10.7), and
+  // Key frames' poses from nothing without the limb search: its 860 poses (now 1060) were 40% of a
+  // key frame's time (track_benchmark, 400 frames: 6.7 ms a frame of key frames against 10.7), and
   // a key pose with a wrong limb does not replace a tracked pose that agrees better. On the
   // accuracy benchmark only the two MakeHuman 131_01 clips changed, one 3.0 mm worse without it
   // and the other 3.4 mm better. With the tracked frames' limb search on (limb_search), adding it

@@ -73,11 +73,12 @@ struct TrackStageOptions {
   // swung faster than the prediction follows ends further from it than the correspondences
   // reach, and the rest of the body still agrees well enough that no key frame is due.
   // The searched pose is refined without the temporal term (SearchLimbs), whose reference, the
-  // prediction, is the pose that lost the limb. Default on. Each search scores about 860 poses
-  // (0.4 s). On the accuracy benchmark the 131_01 clips, where the subject crouches and folds an
-  // arm, improved: MPJPE 38.2 -> 35.1 mm (MakeHuman), 36.4 -> 32.4 (MakeHuman with a target),
+  // prediction, is the pose that lost the limb. Default on. Each search scores about 1060 poses
+  // (0.4-0.5 s). On the accuracy benchmark the 131_01 clips, where the subject crouches and folds
+  // an arm, improved: MPJPE 38.2 -> 35.1 mm (MakeHuman), 36.4 -> 32.4 (MakeHuman with a target),
   // 26.6 -> 25.5 (far template), their worst frames 73.0 / 70.2 -> 50.7 / 50.7 mm; every other
-  // case stayed within 0.1 mm. Their tracking took 6.5-7.1 s -> 11.4-15.9 s for 249 frames;
+  // case stayed within 0.1 mm (measured with 860 poses a search, before the folded arms of
+  // pose_init.cc's Limbs). Their tracking took 6.5-7.1 s -> 11.4-15.9 s for 249 frames;
   // track_benchmark's 400-frame clip 18.7 -> 20.0 ms a frame.
   bool limb_search = true;
   double limb_search_drop = 0.03;

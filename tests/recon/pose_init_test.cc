@@ -387,6 +387,67 @@ TEST_F(PoseInitTest, SearchLimbsBringsBackALimbMovedFarFromItsPlace) {
           .ok());
 }
 
+// A forearm folded up in front of the chest while the pose has the arm hanging: a crouch with
+// the right elbow at 138 degrees, the upper arm forwards and turned in (the pose of CMU clip
+// 131_01 at frame 90 of the accuracy benchmark's capture, which tracking lost). The forearm
+// lies against the body in most views, and only a swing tried with the elbow folded finds it.
+TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
+  const Skeleton& sk = body_->skeleton;
+  const std::vector<std::string> names = sk.DofNames();
+  auto dof = [&](const std::string& name) {
+    const auto it = std::find(names.begin(), names.end(), name);
+    EXPECT_NE(it, names.end()) << name;
+    return static_cast<int>(it - names.begin());
+  };
+  const std::vector<double> crouch = {
+      0.2,     -0.1,    -0.4058, -7.6212, -3.1141, -9.3266, 0.6072,  -0.1902, 0.4382,  0.0219,
+      -0.0607, 0.0965,  0.1337,  -0.1716, -0.5732, 0.2051,  -0.0070, -0.1572, 0.0090,  -0.0084,
+      -0.9599, -1.1542, -1.0954, 0.5602,  -0.2576, 0.2082,  -0.0507, 0.0489,  -0.9599, 1.0146,
+      0.9914,  2.4008,  -0.2325, 0.5913,  0.5120,  0.3103,  -0.3170, 2.0901,  -0.4889, 0.4363,
+      1.0472,  1.5478,  -0.0434, -0.0295, 1.5695,  -0.0061, 0.3241,  0.0453};
+  ASSERT_EQ(static_cast<int>(crouch.size()), sk.num_dofs());
+  const Eigen::VectorXd truth =
+      sk.Clamp(Eigen::Map<const Eigen::VectorXd>(crouch.data(), crouch.size()));
+  const Frame frame = MakeFrame(truth, *cameras_);
+  ASSERT_NE(frame.caster, nullptr);
+  ASSERT_NE(frame.target, nullptr);
+  const PoseFitData fit = MakePoseFitData(&frame.hull.mesh, frame.caster.get(), *frame.target);
+  auto refiner = PoseRefiner::Create(*body_);
+  ASSERT_TRUE(refiner.ok()) << refiner.status().ToString();
+  Eigen::VectorXd hanging = truth;
+  // The arm as tracking had it there.
+  hanging[dof("right_shoulder.abduction")] = -0.506;
+  hanging[dof("right_shoulder.flexion")] = -0.005;
+  hanging[dof("right_shoulder.twist")] = 0.404;
+  hanging[dof("right_elbow.flexion")] = 0.436;
+  hanging = sk.Clamp(hanging);
+  const PoseInitOptions init;
+  auto r = SearchLimbs(*body_, *frame.target, fit, hanging, -1.0, init.limb_margin, init.full, 0,
+                       refiner->get());
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  const int wrist = sk.Find("right_wrist");
+  ASSERT_GE(wrist, 0);
+  auto wrist_error = [&](const Eigen::VectorXd& q) {
+    return (ForwardKinematics(sk, q).JointPositions().row(wrist) -
+            ForwardKinematics(sk, truth).JointPositions().row(wrist))
+        .norm();
+  };
+  std::printf(
+      "folded forearm: wrist %.0f mm -> %.0f mm off, joints %.1f -> %.1f mm, cost %.4f -> %.4f "
+      "(truth %.4f), %d poses\n",
+      1000 * wrist_error(hanging), 1000 * wrist_error(r->q), 1000 * JointError(hanging, truth),
+      1000 * JointError(r->q, truth), r->cost_before, r->cost,
+      ScoreMesh(*frame.target, body_->PosedMesh(truth)).cost, r->scored);
+  EXPECT_GT(wrist_error(hanging), 0.4);
+  EXPECT_TRUE(r->moved);
+  EXPECT_LT(r->cost, r->cost_before);
+  // Near, not on it: the refinement from the grid's folded arm ends with the upper arm about
+  // 25 degrees from the truth's (wrist 62 mm off; 85 mm with only the second stage's bends, on
+  // these clean masks). The accuracy benchmark's noisy capture of this pose is where the first
+  // stage's fold decides (recon/fit/pose_init.cc, Limbs).
+  EXPECT_LT(wrist_error(r->q), 0.1);
+}
+
 // As tracking calls it: the frame's data carry the prediction as the temporal reference, and the
 // prediction is the pose that lost the limb. The searched limb is refined on the data alone, so
 // the reference does not pull it back.
