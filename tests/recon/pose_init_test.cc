@@ -83,14 +83,19 @@ class PoseInitTest : public ::testing::Test {
     return f;
   }
 
+  // Index of the skeleton's dof `name` (a test failure and -1 if it has none).
+  static int Dof(const std::string& name) {
+    const std::vector<std::string> names = body_->skeleton.DofNames();
+    const auto it = std::find(names.begin(), names.end(), name);
+    EXPECT_NE(it, names.end()) << name;
+    return it == names.end() ? -1 : static_cast<int>(it - names.begin());
+  }
+
   // The rest pose with the named dofs set (radians).
   static Eigen::VectorXd PoseWith(const std::vector<std::pair<std::string, double>>& values) {
-    const std::vector<std::string> names = body_->skeleton.DofNames();
     Eigen::VectorXd q = body_->RestPose();
     for (const auto& [name, value] : values) {
-      const auto it = std::find(names.begin(), names.end(), name);
-      EXPECT_NE(it, names.end()) << name;
-      if (it != names.end()) q[it - names.begin()] = value;
+      if (const int d = Dof(name); d >= 0) q[d] = value;
     }
     return q;
   }
@@ -102,6 +107,15 @@ class PoseInitTest : public ::testing::Test {
     q[3] = place[2];
     q[2] = 0;
     q[2] = -body_->PosedVertices(q).col(2).minCoeff();
+    return q;
+  }
+
+  // The limb searches' subject: pose 30 of the motion at (0.2, -0.1), heading 1.3 rad.
+  static Eigen::VectorXd LimbSearchPose() {
+    Eigen::VectorXd q = (*poses_)[30];
+    q[0] = 0.2;
+    q[1] = -0.1;
+    q[3] = 1.3;
     return q;
   }
 
@@ -332,16 +346,7 @@ TEST_F(PoseInitTest, TheLimbSearchFindsLimbsNoHypothesisReached) {
 // changes nothing that matters.
 TEST_F(PoseInitTest, SearchLimbsBringsBackALimbMovedFarFromItsPlace) {
   const Skeleton& sk = body_->skeleton;
-  const std::vector<std::string> names = sk.DofNames();
-  auto dof = [&](const std::string& name) {
-    const auto it = std::find(names.begin(), names.end(), name);
-    EXPECT_NE(it, names.end()) << name;
-    return static_cast<int>(it - names.begin());
-  };
-  Eigen::VectorXd truth = (*poses_)[30];
-  truth[0] = 0.2;
-  truth[1] = -0.1;
-  truth[3] = 1.3;
+  const Eigen::VectorXd truth = LimbSearchPose();
   const Frame frame = MakeFrame(truth, *cameras_);
   ASSERT_NE(frame.caster, nullptr);
   ASSERT_NE(frame.target, nullptr);
@@ -356,7 +361,7 @@ TEST_F(PoseInitTest, SearchLimbsBringsBackALimbMovedFarFromItsPlace) {
   };
   for (const auto& [label, values] : moves) {
     Eigen::VectorXd q = truth;
-    for (const auto& [name, value] : values) q[dof(name)] = value;
+    for (const auto& [name, value] : values) q[Dof(name)] = value;
     q = sk.Clamp(q);
     const double before = JointError(q, truth);
     auto r = SearchLimbs(*body_, *frame.target, fit, q, -1.0, init.limb_margin, init.full, 0,
@@ -393,12 +398,6 @@ TEST_F(PoseInitTest, SearchLimbsBringsBackALimbMovedFarFromItsPlace) {
 // lies against the body in most views, and only a swing tried with the elbow folded finds it.
 TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
   const Skeleton& sk = body_->skeleton;
-  const std::vector<std::string> names = sk.DofNames();
-  auto dof = [&](const std::string& name) {
-    const auto it = std::find(names.begin(), names.end(), name);
-    EXPECT_NE(it, names.end()) << name;
-    return static_cast<int>(it - names.begin());
-  };
   const std::vector<double> crouch = {
       0.2,     -0.1,    -0.4058, -7.6212, -3.1141, -9.3266, 0.6072,  -0.1902, 0.4382,  0.0219,
       -0.0607, 0.0965,  0.1337,  -0.1716, -0.5732, 0.2051,  -0.0070, -0.1572, 0.0090,  -0.0084,
@@ -416,10 +415,10 @@ TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
   ASSERT_TRUE(refiner.ok()) << refiner.status().ToString();
   Eigen::VectorXd hanging = truth;
   // The arm as tracking had it there.
-  hanging[dof("right_shoulder.abduction")] = -0.506;
-  hanging[dof("right_shoulder.flexion")] = -0.005;
-  hanging[dof("right_shoulder.twist")] = 0.404;
-  hanging[dof("right_elbow.flexion")] = 0.436;
+  hanging[Dof("right_shoulder.abduction")] = -0.506;
+  hanging[Dof("right_shoulder.flexion")] = -0.005;
+  hanging[Dof("right_shoulder.twist")] = 0.404;
+  hanging[Dof("right_elbow.flexion")] = 0.436;
   hanging = sk.Clamp(hanging);
   const PoseInitOptions init;
   auto r = SearchLimbs(*body_, *frame.target, fit, hanging, -1.0, init.limb_margin, init.full, 0,
@@ -453,16 +452,7 @@ TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
 // the reference does not pull it back.
 TEST_F(PoseInitTest, SearchLimbsFromTrackingIsNotHeldByThePrediction) {
   const Skeleton& sk = body_->skeleton;
-  const std::vector<std::string> names = sk.DofNames();
-  auto dof = [&](const std::string& name) {
-    const auto it = std::find(names.begin(), names.end(), name);
-    EXPECT_NE(it, names.end()) << name;
-    return static_cast<int>(it - names.begin());
-  };
-  Eigen::VectorXd truth = (*poses_)[30];
-  truth[0] = 0.2;
-  truth[1] = -0.1;
-  truth[3] = 1.3;
+  const Eigen::VectorXd truth = LimbSearchPose();
   const Frame frame = MakeFrame(truth, *cameras_);
   ASSERT_NE(frame.caster, nullptr);
   ASSERT_NE(frame.target, nullptr);
@@ -480,7 +470,7 @@ TEST_F(PoseInitTest, SearchLimbsFromTrackingIsNotHeldByThePrediction) {
   };
   for (const auto& [label, values] : moves) {
     Eigen::VectorXd lost = truth;
-    for (const auto& [name, value] : values) lost[dof(name)] = value;
+    for (const auto& [name, value] : values) lost[Dof(name)] = value;
     lost = sk.Clamp(lost);
     PoseFitData fit = MakePoseFitData(&frame.hull.mesh, frame.caster.get(), *frame.target);
     fit.temporal_reference = &lost;
