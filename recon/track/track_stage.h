@@ -78,8 +78,10 @@ struct TrackStageOptions {
   // an arm, improved: MPJPE 38.2 -> 35.1 mm (MakeHuman), 36.4 -> 32.4 (MakeHuman with a target),
   // 26.6 -> 25.5 (far template), their worst frames 73.0 / 70.2 -> 50.7 / 50.7 mm; every other
   // case stayed within 0.1 mm (measured with 860 poses a search, before the folded arms of
-  // pose_init.cc's Limbs). Their tracking took 6.5-7.1 s -> 11.4-15.9 s for 249 frames;
-  // track_benchmark's 400-frame clip 18.7 -> 20.0 ms a frame.
+  // pose_init.cc's Limbs). Their tracking took 6.5-7.1 s -> 11.4-15.9 s for 249 frames. With
+  // the folded arms, track_benchmark's tracking at 100 / 200 / 400 frames is 32.7 / 17.3 / 21.2
+  // ms a frame, against 15.8 / 16.5 / 18.7 without the search; at a drop of 0.04 instead of 0.03
+  // it was 15.7 / - / 19.2, but MakeHuman-with-a-target 131_01 rose 34.0 -> 37.4 mm.
   bool limb_search = true;
   double limb_search_drop = 0.03;
   int limb_search_window = 10;
