@@ -110,6 +110,15 @@ class PoseInitTest : public ::testing::Test {
     return q;
   }
 
+  // Pose q with the named dofs set (radians), clamped to the joints' limits.
+  static Eigen::VectorXd Moved(Eigen::VectorXd q,
+                               const std::vector<std::pair<std::string, double>>& values) {
+    for (const auto& [name, value] : values) {
+      if (const int d = Dof(name); d >= 0) q[d] = value;
+    }
+    return body_->skeleton.Clamp(q);
+  }
+
   // The limb searches' subject: pose 30 of the motion at (0.2, -0.1), heading 1.3 rad.
   static Eigen::VectorXd LimbSearchPose() {
     Eigen::VectorXd q = (*poses_)[30];
@@ -345,7 +354,6 @@ TEST_F(PoseInitTest, TheLimbSearchFindsLimbsNoHypothesisReached) {
 // far (beyond the refinement's reach), it brings the limb back; from the right pose itself it
 // changes nothing that matters.
 TEST_F(PoseInitTest, SearchLimbsBringsBackALimbMovedFarFromItsPlace) {
-  const Skeleton& sk = body_->skeleton;
   const Eigen::VectorXd truth = LimbSearchPose();
   const Frame frame = MakeFrame(truth, *cameras_);
   ASSERT_NE(frame.caster, nullptr);
@@ -360,9 +368,7 @@ TEST_F(PoseInitTest, SearchLimbsBringsBackALimbMovedFarFromItsPlace) {
       {"left leg kicked forwards", {{"left_hip.flexion", 1.2}, {"left_knee.flexion", 0.2}}},
   };
   for (const auto& [label, values] : moves) {
-    Eigen::VectorXd q = truth;
-    for (const auto& [name, value] : values) q[Dof(name)] = value;
-    q = sk.Clamp(q);
+    const Eigen::VectorXd q = Moved(truth, values);
     const double before = JointError(q, truth);
     auto r = SearchLimbs(*body_, *frame.target, fit, q, -1.0, init.limb_margin, init.full, 0,
                          refiner->get());
@@ -413,13 +419,11 @@ TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
   const PoseFitData fit = MakePoseFitData(&frame.hull.mesh, frame.caster.get(), *frame.target);
   auto refiner = PoseRefiner::Create(*body_);
   ASSERT_TRUE(refiner.ok()) << refiner.status().ToString();
-  Eigen::VectorXd hanging = truth;
   // The arm as tracking had it there.
-  hanging[Dof("right_shoulder.abduction")] = -0.506;
-  hanging[Dof("right_shoulder.flexion")] = -0.005;
-  hanging[Dof("right_shoulder.twist")] = 0.404;
-  hanging[Dof("right_elbow.flexion")] = 0.436;
-  hanging = sk.Clamp(hanging);
+  const Eigen::VectorXd hanging = Moved(truth, {{"right_shoulder.abduction", -0.506},
+                                                {"right_shoulder.flexion", -0.005},
+                                                {"right_shoulder.twist", 0.404},
+                                                {"right_elbow.flexion", 0.436}});
   const PoseInitOptions init;
   auto r = SearchLimbs(*body_, *frame.target, fit, hanging, -1.0, init.limb_margin, init.full, 0,
                        refiner->get());
@@ -451,7 +455,6 @@ TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
 // prediction is the pose that lost the limb. The searched limb is refined on the data alone, so
 // the reference does not pull it back.
 TEST_F(PoseInitTest, SearchLimbsFromTrackingIsNotHeldByThePrediction) {
-  const Skeleton& sk = body_->skeleton;
   const Eigen::VectorXd truth = LimbSearchPose();
   const Frame frame = MakeFrame(truth, *cameras_);
   ASSERT_NE(frame.caster, nullptr);
@@ -469,9 +472,7 @@ TEST_F(PoseInitTest, SearchLimbsFromTrackingIsNotHeldByThePrediction) {
       {"left arm raised", {{"left_shoulder.abduction", 2.0}, {"left_elbow.flexion", 1.0}}},
   };
   for (const auto& [label, values] : moves) {
-    Eigen::VectorXd lost = truth;
-    for (const auto& [name, value] : values) lost[Dof(name)] = value;
-    lost = sk.Clamp(lost);
+    const Eigen::VectorXd lost = Moved(truth, values);
     PoseFitData fit = MakePoseFitData(&frame.hull.mesh, frame.caster.get(), *frame.target);
     fit.temporal_reference = &lost;
     auto r = SearchLimbs(*body_, *frame.target, fit, lost, -1.0, track.init.limb_margin, refine, 0,
