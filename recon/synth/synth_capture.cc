@@ -144,6 +144,24 @@ struct Motion {
 Result<Motion> LoadMotion(const SynthOptions& o, const Subject& s) {
   Motion m;
   const Skeleton& sk = s.body.skeleton;
+  if (!o.poses.empty()) {
+    for (size_t f = 0; f < o.poses.size(); ++f) {
+      if (o.poses[f].size() != sk.num_dofs()) {
+        return InvalidArgument(
+            "synth: pose " + std::to_string(f) + " has " + std::to_string(o.poses[f].size()) +
+            " values, the subject's skeleton " + std::to_string(sk.num_dofs()) + " dofs");
+      }
+      if (!o.poses[f].allFinite()) {
+        return InvalidArgument("synth: pose " + std::to_string(f) + " is not finite");
+      }
+    }
+    const size_t n =
+        o.num_frames > 0 ? std::min<size_t>(o.num_frames, o.poses.size()) : o.poses.size();
+    m.poses.assign(o.poses.begin(), o.poses.begin() + static_cast<std::ptrdiff_t>(n));
+    m.source["kind"] = "poses";
+    m.source["frames"] = static_cast<int>(n);
+    return m;
+  }
   if (o.bvh_path.empty()) {
     ProceduralMotionOptions po = o.procedural;
     po.num_frames = o.num_frames > 0 ? o.num_frames : po.num_frames;
@@ -287,6 +305,9 @@ Status SynthOptions::Validate() const {
   }
   if (subject == SynthSubject::kMakeHuman && makehuman_dir.empty()) {
     return InvalidArgument("synth: a MakeHuman subject needs its data folder (--makehuman-dir)");
+  }
+  if (!poses.empty() && !bvh_path.empty()) {
+    return InvalidArgument("synth: give the motion as a BVH file or as poses, not both");
   }
   if (first_frame < 0) return InvalidArgument("synth: first_frame must be >= 0");
   if (num_frames < 0) return InvalidArgument("synth: num_frames must be >= 0");

@@ -38,7 +38,12 @@ struct SynthOptions {
   std::filesystem::path gltf_path;                 // glTF subject: a skinned .glb/.gltf
   std::filesystem::path makehuman_dir;  // MakeHuman subject: data folder (base.obj, rig, weights)
   std::vector<std::string> makehuman_targets;  // MakeHuman shape targets to apply (file names)
-  std::filesystem::path bvh_path;        // motion file; empty = the built-in procedural motion
+  std::filesystem::path bvh_path;  // motion file; empty = the built-in procedural motion
+  // Or the motion as pose vectors of the subject's own skeleton, one per frame, rendered as they
+  // are (no retargeting, so a foot may hover still above the floor); not with bvh_path. Each has
+  // the skeleton's dof count (checked when the subject is loaded). num_frames > 0 takes the
+  // first num_frames of them.
+  std::vector<Eigen::VectorXd> poses;
   std::filesystem::path joint_map_path;  // JSON map subject joint -> BVH joint, optional
   int first_frame = 0;                   // first source frame of the BVH, default 0
   int num_frames = 0;                    // frames to render, 0 = all (BVH) / 60 (procedural)

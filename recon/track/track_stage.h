@@ -94,9 +94,22 @@ struct TrackStageOptions {
   // Damping of the constant-velocity prediction, in [0, 1]: 0 = the last pose, 1 = full
   // velocity; default 0.7.
   double prediction_damping = 0.7;
-  bool floor_contacts = true;    // detect foot contacts and hold those feet, default on
-  double contact_height = 0.04;  // a foot's lowest point at most this above the floor (m)
-  double contact_speed = 0.25;   // and its speed at most this (m/s), default 0.25
+  bool floor_contacts = true;  // detect foot contacts and hold those feet, default on
+  // A contact begins where all of a foot's points are at most contact_height above the floor
+  // (m), > 0, default 0.02, and move at most contact_speed (m/s), > 0, default 0.25. The
+  // height is no more than contact_lift's, at which a held foot is let go: at 0.04 a foot at
+  // the top of a low swing (its ankle 10 cm up, the heel and toe 2-4 cm, slow as it turns)
+  // began a contact, was pulled to the floor and dragged the body 40 mm down for a frame, which
+  // then searched its limbs for nothing (track_benchmark, built-in motion, frames 24 and 89);
+  // a foot held still 33 mm up was held every other frame (track_stage_test,
+  // AFootStillInTheAirIsNotHeldToTheFloor).
+  // From 0.04 to 0.02: track_benchmark's tracking 32.1 / 16.7 / 21.3 -> 15.3 / 16.0 / 18.3 ms a
+  // frame at 100 / 200 / 400 frames; on the accuracy benchmark (resumed tracking) MPJPE far
+  // template 12_03 15.0 -> 13.5 mm, 02_02 15.7 -> 15.2, 131_01 22.8 -> 20.9, the corrupted
+  // masks 15.0 -> 13.9, MakeHuman 131_01 35.8 -> 38.0 (its lost arm at frames 97-135), the
+  // other MakeHuman cases within 0.3 mm.
+  double contact_height = 0.02;
+  double contact_speed = 0.25;
   // A held foot is released when the frame's data move it further than this along the floor
   // from where its contact began (m), > 0; default 0.015,
   double contact_release = 0.015;

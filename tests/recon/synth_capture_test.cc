@@ -161,7 +161,47 @@ TEST(SynthCapture, RejectsBadOptionsBeforeWritingAnything) {
   o = SmallCapture(out);
   o.shape.thigh_length = 5.0;
   EXPECT_FALSE(WriteSyntheticCapture(o).ok());
+  // Poses of another skeleton, and poses with a BVH file besides.
+  o = SmallCapture(out);
+  o.poses = {Eigen::VectorXd::Zero(MakeCanonicalSkeleton().num_dofs()), Eigen::VectorXd::Zero(7)};
+  r = WriteSyntheticCapture(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("pose 1 has 7 values"), std::string::npos)
+      << r.status().ToString();
+  o.poses.pop_back();
+  o.bvh_path = out / "walk.bvh";
+  r = WriteSyntheticCapture(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("not both"), std::string::npos) << r.status().ToString();
   EXPECT_FALSE(fs::exists(out / "images"));
+}
+
+// Poses given as they are: rendered and written as the truth unchanged, num_frames taking the
+// first of them.
+TEST(SynthCapture, GivenPosesAreRenderedAsTheyAre) {
+  const fs::path out = testing::ScratchDir("synth_poses") / "capture";
+  SynthOptions o = SmallCapture(out);
+  const Skeleton sk = MakeCanonicalSkeleton();
+  for (int f = 0; f < 4; ++f) {
+    Eigen::VectorXd q = Eigen::VectorXd::Zero(sk.num_dofs());
+    q[0] = 0.1 * f;  // the root's x
+    q[2] = 0.03;     // hovering 3 cm above the floor: no retargeting puts it back down
+    o.poses.push_back(q);
+  }
+  o.num_frames = 3;
+  auto r = WriteSyntheticCapture(o);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->num_frames, 3);
+  const nlohmann::json poses = ReadJson(out / "truth" / "poses.json");
+  ASSERT_EQ(poses["frames"].size(), 3u);
+  for (int f = 0; f < 3; ++f) {
+    const nlohmann::json& q = poses["frames"][f]["q"];
+    ASSERT_EQ(q.size(), static_cast<size_t>(sk.num_dofs()));
+    for (int i = 0; i < sk.num_dofs(); ++i) {
+      EXPECT_NEAR(q[i].get<double>(), o.poses[f][i], 1e-9) << "frame " << f << " dof " << i;
+    }
+  }
+  EXPECT_EQ(ReadJson(out / "truth" / "subject.json")["motion"]["kind"], "poses");
 }
 
 TEST(SynthCapture, MakeHumanBodyDrivenByACmuClip) {

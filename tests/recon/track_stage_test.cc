@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <random>
 #include <string>
 #include <vector>
@@ -19,6 +20,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "model/body_template.h"
+#include "model/canonical_skeleton.h"
 #include "model/joint_map.h"
 #include "model/kinematics.h"
 #include "recon/capture/capture.h"
@@ -44,7 +46,12 @@ struct MotionAccuracy {
   double worst_valid_joint = 0;  // m, the largest single joint error in a valid frame
   double slide_max = 0;          // m, horizontal drift of a held foot joint during a contact
   int contact_frames = 0;        // frames with at least one foot held
+  // Held foot joints whose foot is in the air in the truth: its ankle and toe both more than
+  // kLiftedHold above their lowest in the clip (a heel rising about a planted toe is not).
+  int lifted_holds = 0;
 };
+
+constexpr double kLiftedHold = 0.02;  // m
 
 MotionAccuracy Measure(const fs::path& capture_dir, const BodyModel& body,
                        const TrackStageReport& report) {
@@ -89,9 +96,34 @@ MotionAccuracy Measure(const fs::path& capture_dir, const BodyModel& body,
   acc.offset_free /= std::max(1, nf);
   // Sliding: a joint held in consecutive frames must not move along the floor.
   const Skeleton& sk = body.skeleton;
+  // Each canonical joint's lowest truth height (z up) in the clip, its height in a stance.
+  std::vector<double> lowest(nj, std::numeric_limits<double>::infinity());
+  for (const json& f : truth["frames"]) {
+    for (int j = 0; j < nj; ++j) lowest[j] = std::min(lowest[j], f["joints"][j][2].get<double>());
+  }
   for (size_t k = 1; k < report.frames.size(); ++k) {
     acc.contact_frames += report.frames[k].contacts.empty() ? 0 : 1;
     for (const int j : report.frames[k].contacts) {
+      const std::string& name = sk.joint(j).name;
+      const std::string side = name.substr(0, name.find('_') + 1);  // "left_" or "right_"
+      const auto ankle = std::find(map.names.begin(), map.names.end(), side + "ankle");
+      const auto toe = std::find(map.names.begin(), map.names.end(), side + "toe");
+      for (const json& f : truth["frames"]) {
+        if (ankle == map.names.end() || toe == map.names.end() ||
+            f["index"].get<int>() != report.frames[k].frame) {
+          continue;
+        }
+        const int a = static_cast<int>(ankle - map.names.begin());
+        const int t = static_cast<int>(toe - map.names.begin());
+        const double ankle_up = f["joints"][a][2].get<double>() - lowest[a];
+        const double toe_up = f["joints"][t][2].get<double>() - lowest[t];
+        if (ankle_up > kLiftedHold && toe_up > kLiftedHold) {
+          ++acc.lifted_holds;
+          std::printf(
+              "frame %d: %s held, the ankle %.0f mm and the toe %.0f mm above their lowest\n",
+              report.frames[k].frame, name.c_str(), 1000 * ankle_up, 1000 * toe_up);
+        }
+      }
       // The start of this contact.
       size_t s = k;
       while (s > 0 && std::count(report.frames[s - 1].contacts.begin(),
@@ -105,12 +137,12 @@ MotionAccuracy Measure(const fs::path& capture_dir, const BodyModel& body,
   }
   std::printf(
       "MPJPE %.1f mm, offset-free %.1f mm, worst frame %d %.1f mm, worst valid joint %.1f mm, "
-      "valid %.0f%%, foot slide max %.1f mm in %d contact frames, key frames %d, track %.0f "
-      "ms/frame "
-      "(masks %.0f, hull %.0f)\n",
+      "valid %.0f%%, foot slide max %.1f mm in %d contact frames (%d lifted holds), key frames "
+      "%d, track %.0f ms/frame (masks %.0f, hull %.0f)\n",
       1000 * acc.mpjpe, 1000 * acc.offset_free, acc.worst_frame_index, 1000 * acc.worst_frame,
       1000 * acc.worst_valid_joint, 100 * acc.valid_share, 1000 * acc.slide_max, acc.contact_frames,
-      report.key_frames, 1000 * report.seconds_track / std::max<size_t>(1, report.frames.size()),
+      acc.lifted_holds, report.key_frames,
+      1000 * report.seconds_track / std::max<size_t>(1, report.frames.size()),
       1000 * report.seconds_masks / std::max<size_t>(1, report.frames.size()),
       1000 * report.seconds_hulls / std::max<size_t>(1, report.frames.size()));
   return acc;
@@ -187,6 +219,66 @@ TEST(TrackStageTest, FarFromDefaultTemplateSubject) {
   EXPECT_LE(acc.worst_valid_joint, 0.100);
   EXPECT_GE(acc.valid_share, 0.98);
   EXPECT_LE(acc.slide_max, 0.010);
+  // No foot held to the floor in the air: the built-in motion's low swings slow at their top
+  // (ankle 10 cm up, heel and toe 2-4 cm) at frame 24, which a contact that began at 4 cm held
+  // (contact_height).
+  EXPECT_EQ(acc.lifted_holds, 0);
+}
+
+// A subject who stands on the right foot for 30 frames, the left foot flat on the floor for the
+// first 10 and then lifted 35 mm, kept flat and still: the left foot is held while it rests and
+// let go once it is in the air. (A contact that began 4 cm above the floor took the hovering foot
+// for a resting one every other frame and pulled the body down to put it there.)
+TEST(TrackStageTest, AFootStillInTheAirIsNotHeldToTheFloor) {
+  const Skeleton sk = MakeCanonicalSkeleton();
+  const std::vector<std::string> names = sk.DofNames();
+  auto dof = [&](const std::string& n) {
+    return static_cast<int>(std::find(names.begin(), names.end(), n) - names.begin());
+  };
+  const int heel = sk.FindSite("left_heel"), tip = sk.FindSite("left_toe_tip");
+  ASSERT_GE(heel, 0);
+  ASSERT_GE(tip, 0);
+  const Eigen::VectorXd stand = Eigen::VectorXd::Zero(sk.num_dofs());  // the rest: an A pose
+  const KinematicState rest = ForwardKinematics(sk, stand);
+  const Vec3 heel0 = SitePosition(sk, rest, heel), tip0 = SitePosition(sk, rest, tip);
+  // The flat lift: hip, knee and ankle (1 degree steps) whose heel and toe tip are 35 mm up
+  // and moved least along the floor.
+  Eigen::VectorXd lifted = stand;
+  double best = std::numeric_limits<double>::infinity();
+  for (int h = 0; h <= 40; ++h) {
+    for (int k = 0; k <= 80; ++k) {
+      for (int a = -40; a <= 40; ++a) {
+        Eigen::VectorXd q = stand;
+        q[dof("left_hip.flexion")] = h * kPi / 180;
+        q[dof("left_knee.flexion")] = k * kPi / 180;
+        q[dof("left_ankle.dorsiflexion")] = a * kPi / 180;
+        const KinematicState st = ForwardKinematics(sk, q);
+        const Vec3 dh = SitePosition(sk, st, heel) - heel0, dt = SitePosition(sk, st, tip) - tip0;
+        const double cost = std::pow(dh.z() - 0.035, 2) + std::pow(dt.z() - 0.035, 2) +
+                            0.1 * (dh.head<2>().squaredNorm() + dt.head<2>().squaredNorm());
+        if (cost < best) {
+          best = cost;
+          lifted = q;
+        }
+      }
+    }
+  }
+  std::vector<Eigen::VectorXd> poses;
+  for (int f = 0; f < 30; ++f) poses.push_back(f < 10 ? stand : lifted);
+  const fs::path dir = ScratchDir("track_stage_test_foot_in_the_air");
+  SynthOptions so;
+  so.out_dir = dir;
+  so.poses = poses;  // as they are: a BVH's retargeting would plant the still foot
+  so.EnableRealism();
+  so.write_truth_meshes = false;
+  auto synth = WriteSyntheticCapture(so);
+  ASSERT_TRUE(synth.ok()) << synth.status().ToString();
+  const Tracked t = FitAndTrack(dir);
+  ASSERT_EQ(t.track.frames.size(), 30u);
+  const MotionAccuracy acc = Measure(dir, t.fit.body, t.track);
+  EXPECT_GE(acc.contact_frames, 10) << "the feet at rest are not held: nothing tested";
+  EXPECT_EQ(acc.lifted_holds, 0);
+  EXPECT_LE(acc.mpjpe, 0.030);
 }
 
 // The MakeHuman body (another mesh and rig than the template's) walking CMU clip 12_03 from
