@@ -87,8 +87,14 @@ struct TrackStageOptions {
   int limb_search_window = 10;
   int limb_search_wait = 5;
   // A key-frame pose replaces a tracked one that still agrees (mean IoU >= rekey_iou) only when
-  // its silhouette cost (fit/silhouette_score.h) is lower by more than this, >= 0; default 0.05.
-  double key_frame_margin = 0.05;
+  // its silhouette cost (fit/silhouette_score.h) is lower by more than this, >= 0; default 0.03.
+  // A tracked arm lost in the 131_01 clips' crouch scored 0.04 worse than the key frame's pose
+  // (MakeHuman, frame 114), which 0.05 kept. On the accuracy benchmark (resumed tracking,
+  // margins 0.05 / 0.04 / 0.03 / 0.02 / 0.01), MPJPE of MakeHuman 131_01 38.0 / 36.9 / 36.9 /
+  // 36.9 / 37.1 mm, with a target 34.3 / 34.3 / 34.3 / 33.5 / 36.2, far template 20.9 / 20.9 /
+  // 18.8 / 19.0 / 19.0 (its worst frame 52.5 -> 31.0 at 0.03); the 12_03 and 02_02 clips the
+  // same at 0.03, and the real demo (100 frames) the same 9 of 22 key frames replaced.
+  double key_frame_margin = 0.03;
   // Mean silhouette IoU below which a frame is lost (valid: false), in [0, rekey_iou]; 0.7.
   double lost_iou = 0.7;
   // Damping of the constant-velocity prediction, in [0, 1]: 0 = the last pose, 1 = full
