@@ -144,6 +144,14 @@ Status FitStageOptions::Validate() const {
   if (spare_frames < 0) {
     return InvalidArgument("fit: spare_frames must be >= 0, got " + std::to_string(spare_frames));
   }
+  if (limb_research_starts < 1) {
+    return InvalidArgument("fit: limb_research_starts must be >= 1, got " +
+                           std::to_string(limb_research_starts));
+  }
+  if (!(limb_research_distance > 0 && std::isfinite(limb_research_distance))) {
+    return InvalidArgument("fit: limb_research_distance must be > 0 (m), got " +
+                           std::to_string(limb_research_distance));
+  }
   MOCAP_RETURN_IF_ERROR(silhouettes.Validate().WithContext("fit"));
   MOCAP_RETURN_IF_ERROR(init.Validate().WithContext("fit"));
   MOCAP_RETURN_IF_ERROR(shape.Validate().WithContext("fit"));
@@ -388,6 +396,59 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
     report.seconds_shape_poses = shape.seconds_poses;
     report.seconds_shape_params = shape.seconds_shape;
     report.seconds_shape_field = shape.seconds_displacement;
+    if (options.limb_research && options.init.search_limbs) {
+      if (progress.Cancelled()) return Cancelled("fit: cancelled");
+      progress.Report("shape", 0.9, "limbs searched again on the personalised body");
+      const auto t_research = Clock::now();
+      // report.body: the personalised body (moved there from shape.body above).
+      MOCAP_ASSIGN_OR_RETURN(const std::unique_ptr<PoseRefiner> refiner,
+                             PoseRefiner::Create(report.body));
+      PoseRefineOptions full = options.init.full;
+      full.threads = options.init.threads;
+      std::vector<ShapeFitFrame> again = fit_frames;
+      for (size_t j = 0; j < fit_frames.size(); ++j) {
+        const ShapeFitFrame& f = fit_frames[j];
+        const PoseFitData data = MakePoseFitData(f.hull, f.hull_caster, *f.target);
+        auto limbs = SearchLimbs(report.body, *f.target, data, shape.frames[j].q, -1.0,
+                                 options.init.limb_margin, full, options.init.threads,
+                                 refiner.get(), options.limb_research_starts);
+        if (!limbs.ok()) return limbs.status().WithContext("fit: frame " + std::to_string(f.frame));
+        again[j].q = shape.frames[j].q;
+        if (!limbs->moved) continue;
+        const Skeleton& sk = report.body.skeleton;
+        const Points3 before = ForwardKinematics(sk, shape.frames[j].q).JointPositions();
+        const Points3 after = ForwardKinematics(sk, limbs->q).JointPositions();
+        if ((after - before).rowwise().norm().maxCoeff() > options.limb_research_distance) {
+          again[j].q = limbs->q;
+          report.limbs_researched.push_back(f.frame);
+        }
+      }
+      if (!report.limbs_researched.empty()) {
+        progress.Report("shape", 0.95,
+                        std::to_string(report.limbs_researched.size()) +
+                            " frames with limbs moved: the shape fitted again");
+        MOCAP_ASSIGN_OR_RETURN(ShapeFitResult second,
+                               FitShape(base, base_shape, initial_shape, again, options.shape));
+        report.seconds_shape_poses += second.seconds_poses;
+        report.seconds_shape_params += second.seconds_shape;
+        report.seconds_shape_field += second.seconds_displacement;
+        // Kept when its frames agree with their silhouettes better on the whole (mean cost at
+        // full resolution): a second search that moved a limb the wrong way is not taken.
+        auto mean_cost = [](const ShapeFitResult& r) {
+          double sum = 0;
+          for (const ShapeFitFrameResult& f : r.frames) sum += f.score.cost;
+          return sum / std::max<size_t>(1, r.frames.size());
+        };
+        if (mean_cost(second) < mean_cost(shape)) {
+          shape = std::move(second);
+          report.shape = shape.shape;
+          report.body = std::move(shape.body);
+        } else {
+          report.limbs_researched.clear();
+        }
+      }
+      report.seconds_limb_research = Seconds(t_research);
+    }
     report.shape_round_silhouette_rms = shape.round_silhouette_rms;
     report.shape_round_steps = shape.round_shape_steps;
     report.shape_round_undone = shape.round_undone;
@@ -468,6 +529,7 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
                         {"undone", static_cast<int>(r) == report.shape_round_undone}});
     }
     j["shape_rounds"] = rounds;
+    j["limbs_researched"] = report.limbs_researched;
   }
   j["stature_m"] = report.stature;
   j["stature_estimate_m"] = report.stature_estimate;
@@ -514,6 +576,7 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
                     {"shape_poses", report.seconds_shape_poses},
                     {"shape_parameters", report.seconds_shape_params},
                     {"shape_displacement", report.seconds_shape_field},
+                    {"limb_research", report.seconds_limb_research},
                     {"total", report.seconds}};
   MOCAP_RETURN_IF_ERROR(WriteText(out_dir / "fit.json", j.dump(1) + "\n"));
   return report;

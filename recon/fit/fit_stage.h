@@ -14,7 +14,9 @@
 //      IoU below their median by more than reject_iou_margin: an unusual pose the search did not
 //      find, such as a high kick or a kneel) would bend the shape to a wrong pose: it is set
 //      aside and the next frame of the sampling order is tried instead, up to spare_frames.
-//   5. Shape over the fit frames jointly (fit/shape_fit.h).
+//   5. Shape over the fit frames jointly (fit/shape_fit.h); then each frame's limbs searched
+//      again on the personalised body, and the shape solved again where a limb moved far
+//      (limb_research).
 //   6. Output in OUT: body.glb (the personalised, skinned and rigged model in its rest pose),
 //      body.obj (its rest surface), fit.json (shape parameters, the frames used, per frame the
 //      pose, the joint centres (world, metres, in the skeleton's joint order), silhouette
@@ -62,6 +64,23 @@ struct FitStageOptions {
   ShapeFitOptions shape;       // the shape fit
   bool personalise = true;     // fit the shape (false: poses only, on the stature-scaled template)
   bool write_overlays = true;  // overlays/<cam>_NNNNNN.png, default on
+  // After the shape fit, each fit frame's limbs searched again on the personalised body (the
+  // limb search of init, each arm also from limb_research_starts refined starts, >= 1, default
+  // 3: SearchLimbs' refined_starts); when a joint of some frame moves more than
+  // limb_research_distance (m, > 0, default 0.1: a limb on the wrong side, not a correction),
+  // the shape is fitted again from those poses, and that fit kept if its frames' mean silhouette
+  // cost is lower. Needs init.search_limbs. The poses from nothing are found on the
+  // stature-scaled template, where a limb can end far from its place, and the shape fit then
+  // bends the body to it. Default off (`mocap fit --limb-research`): on the accuracy benchmark it
+  // brought the fit frames' mean joint error of MakeHuman 131_01 from 47.4 to 34.4 mm (4 frames
+  // with a wrist 500-580 mm off, 2 of them mended), far template 131_01 from 47.2 to 39.3 and
+  // over the 10 cases from 28.7 to 27.2 mm, but tracking with the bodies it gave did not
+  // improve: MPJPE far template 131_01 19.2 -> 23.3 mm (its forearm fitted 11.5% short, not
+  // 5.7%), MakeHuman 02_02 27.9 -> 30.5, the other cases within 0.6 mm; and it adds 10-18 s to
+  // a fit of 10 frames.
+  bool limb_research = false;
+  int limb_research_starts = 3;
+  double limb_research_distance = 0.1;
 
   FitStageOptions();
   Status Validate() const;
@@ -105,6 +124,10 @@ struct FitStageReport {
   std::vector<double> shape_round_silhouette_rms, shape_round_steps;
   int shape_round_undone = -1;     // a round undone for worsening the silhouettes, or -1
   double seconds_shape_field = 0;  // displacement field
+  // limb_research: the fit frames whose limbs moved further than limb_research_distance, when
+  // the shape fitted again from them was kept, and the time it took (search and second fit).
+  std::vector<int> limbs_researched;
+  double seconds_limb_research = 0;
 };
 
 // Runs the fit and writes its outputs into out_dir (created if needed).

@@ -225,6 +225,7 @@ struct LimbDofs {
   std::vector<double> folded;
   std::vector<double> bends;   // distal hinge, second stage
   std::vector<double> twists;  // twist offsets from the current value, second stage
+  bool arm = false;
 };
 
 std::vector<double> Degrees(std::initializer_list<double> degrees) {
@@ -252,6 +253,7 @@ std::vector<LimbDofs> Limbs(const std::unordered_map<std::string, int>& dof) {
     arm.folded = Degrees({140});
     arm.bends = Degrees({0, 30, 60, 90, 120, 140});
     arm.twists = Degrees({-60, -30, 0, 30, 60});
+    arm.arm = true;
     LimbDofs leg;
     leg.swing_a = find(p + "hip.flexion");
     leg.swing_b = find(p + "hip.abduction");
@@ -379,6 +381,85 @@ Eigen::VectorXd SearchLimbsFrom(const BodyModel& model, const SearchCost& cost_o
   return q;
 }
 
+// The arms' refined starts (see SearchLimbs in pose_init.h): from q, of cost *cost, each arm's
+// stage-1 grid (the swings with the elbow as it is, straight and folded) scored, the best poses
+// of up to `starts` swings away from q's (more than 25 degrees in either swing dof) and apart from
+// each other (45 degrees) each refined briefly from its grid elbow and from the elbow half bent
+// (70 degrees), and the refined pose of lowest cost kept if it beats *cost by more than
+// `margin`. A grid pose is scored unrefined and q is a local optimum of the data, so a grid pose
+// some degrees from a better place scores worse than q: on the MakeHuman 131_01 capture's fit
+// frames 139 and 158, an arm fitted overhead scored 0.138 and 0.128 against every grid pose's
+// 0.14 or more, and the arm down the side, refined, 0.126 and 0.122.
+Eigen::VectorXd RefinedArmStarts(const BodyModel& model, const SearchCost& cost_of,
+                                 const std::vector<LimbDofs>& limbs, const PoseFitData& fit,
+                                 const PoseRefineOptions& refine, int starts, double margin,
+                                 int threads, PoseRefiner* refiner, Eigen::VectorXd q, double* cost,
+                                 int* scored, int* refined) {
+  const Skeleton& sk = model.skeleton;
+  PoseRefineOptions brief = refine;
+  brief.outer_iterations = 2;
+  brief.solver_iterations = 6;
+  brief.final_search = false;
+  brief.temporal_weight = 0;
+  const double away = 25 * kPi / 180, apart = 45 * kPi / 180, half_bent = 70 * kPi / 180;
+  for (const LimbDofs& limb : limbs) {
+    if (!limb.arm) continue;
+    std::vector<Eigen::VectorXd> trials;
+    std::vector<double> bends = {q[limb.bend], 0.0};
+    bends.insert(bends.end(), limb.folded.begin(), limb.folded.end());
+    for (const double a : limb.a_values) {
+      for (const double b : limb.b_values) {
+        if (!(std::abs(a - q[limb.swing_a]) > away || std::abs(b - q[limb.swing_b]) > away)) {
+          continue;
+        }
+        for (const double bend : bends) {
+          Eigen::VectorXd t = q;
+          t[limb.swing_a] = a;
+          t[limb.swing_b] = b;
+          t[limb.bend] = bend;
+          trials.push_back(ClampToLimits(sk, t));
+        }
+      }
+    }
+    const std::vector<double> c = ScoreAll(cost_of, trials, threads);
+    *scored += static_cast<int>(trials.size());
+    std::vector<int> order(trials.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::sort(order.begin(), order.end(), [&](int x, int y) { return c[x] < c[y]; });
+    std::vector<std::pair<double, double>> picked;
+    Eigen::VectorXd best;
+    double best_cost = *cost - margin;
+    for (const int i : order) {
+      if (static_cast<int>(picked.size()) == starts) break;
+      const double a = trials[i][limb.swing_a], b = trials[i][limb.swing_b];
+      bool near = false;
+      for (const auto& [pa, pb] : picked) {
+        near = near || (std::abs(a - pa) <= apart && std::abs(b - pb) <= apart);
+      }
+      if (near) continue;
+      picked.emplace_back(a, b);
+      for (const double bend : {trials[i][limb.bend], half_bent}) {
+        Eigen::VectorXd start = trials[i];
+        start[limb.bend] = bend;
+        auto r = refiner->Refine(ClampToLimits(sk, start), fit, brief);
+        if (!r.ok()) continue;  // a start the solver refuses is no candidate
+        ++*refined;
+        const double rc = cost_of(r->q);
+        ++*scored;
+        if (rc < best_cost) {
+          best_cost = rc;
+          best = r->q;
+        }
+      }
+    }
+    if (best.size() > 0) {
+      q = best;
+      *cost = best_cost;
+    }
+  }
+  return q;
+}
+
 }  // namespace
 
 PoseInitOptions::PoseInitOptions() {
@@ -407,6 +488,9 @@ Status PoseInitOptions::Validate() const {
   if (threads < 0) return InvalidArgument("pose init: threads must be >= 0");
   if (!(limb_margin >= 0 && limb_margin < 1)) {
     return InvalidArgument("pose init: limb_margin must be in [0, 1)");
+  }
+  if (limb_refined_starts < 0) {
+    return InvalidArgument("pose init: limb_refined_starts must be >= 0");
   }
   MOCAP_RETURN_IF_ERROR(brief.Validate().WithContext("pose init: brief refinement"));
   MOCAP_RETURN_IF_ERROR(full.Validate().WithContext("pose init: full refinement"));
@@ -854,9 +938,10 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
   if (options.search_limbs) {
     PoseRefineOptions again = options.full;
     again.threads = threads;
-    MOCAP_ASSIGN_OR_RETURN(LimbSearchResult limbs,
-                           SearchLimbs(model, *data.target, fit, result.q, finalists[best].h.cost,
-                                       options.limb_margin, again, threads, refiners[0].get()));
+    MOCAP_ASSIGN_OR_RETURN(
+        LimbSearchResult limbs,
+        SearchLimbs(model, *data.target, fit, result.q, finalists[best].h.cost, options.limb_margin,
+                    again, threads, refiners[0].get(), options.limb_refined_starts));
     result.hypotheses_scored += limbs.scored;
     result.hypotheses_refined += limbs.refined ? 1 : 0;
     if (limbs.moved) {
@@ -874,7 +959,7 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
 Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTarget& target,
                                      const PoseFitData& fit, const Eigen::VectorXd& q, double cost,
                                      double margin, const PoseRefineOptions& refine, int threads,
-                                     PoseRefiner* refiner) {
+                                     PoseRefiner* refiner, int refined_starts) {
   if (refiner == nullptr) return InvalidArgument("limb search: no refiner");
   if (q.size() != model.skeleton.num_dofs()) {
     return InvalidArgument("limb search: the pose has " + std::to_string(q.size()) +
@@ -882,6 +967,7 @@ Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTar
                            " dofs");
   }
   if (!(margin >= 0 && margin < 1)) return InvalidArgument("limb search: margin must be in [0, 1)");
+  if (refined_starts < 0) return InvalidArgument("limb search: refined_starts must be >= 0");
   if (threads <= 0) threads = omp_get_max_threads();
   const SearchCost cost_of(model, target);
   if (!(cost >= 0)) cost = cost_of(q);
@@ -890,8 +976,13 @@ Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTar
   r.cost_before = cost;
   r.cost = cost;
   double searched = cost;
-  const Eigen::VectorXd moved = SearchLimbsFrom(model, cost_of, Limbs(DofIndex(model.skeleton)), q,
-                                                margin, threads, &searched, &r.scored);
+  const std::vector<LimbDofs> limbs = Limbs(DofIndex(model.skeleton));
+  Eigen::VectorXd moved =
+      SearchLimbsFrom(model, cost_of, limbs, q, margin, threads, &searched, &r.scored);
+  if (refined_starts > 0) {
+    moved = RefinedArmStarts(model, cost_of, limbs, fit, refine, refined_starts, margin, threads,
+                             refiner, moved, &searched, &r.scored, &r.starts_refined);
+  }
   if (!(searched < cost)) return r;
   // Without the temporal term: its reference (tracking's prediction) is the pose that lost the
   // limb, and it would pull the limb back there.

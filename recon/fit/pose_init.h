@@ -64,6 +64,12 @@ struct PoseInitOptions {
   // more than limb_margin (>= 0, default 0.002).
   bool search_limbs = true;
   double limb_margin = 0.002;
+  // Then each arm's best grid poses of this many swings away from the pose's, each refined
+  // briefly from two elbow angles (SearchLimbs' refined_starts), >= 0, default 0 (none): on the
+  // template scaled to the stature they did not change the fit frames' poses of the accuracy
+  // benchmark's captures; the fit's second search on the personalised body is where they help
+  // (FitStageOptions::limb_research).
+  int limb_refined_starts = 0;
   // Extremities: local maxima of geodesic distance from the hull's centre over this radius (m),
   // > 0; default 0.25.
   double extremity_radius = 0.25;
@@ -123,6 +129,11 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
 // `refiner` (a refiner of `model`) and kept if its cost is still lower than q's. That refinement
 // has no temporal term (refine.temporal_weight is taken as 0): a reference in `fit`, such as
 // tracking's prediction, is the pose that lost the limb. `threads` for the scoring, 0 = all.
+// With refined_starts > 0 (>= 0), each arm is then tried from its best grid poses of that many
+// swings away from its own, each refined briefly (2 passes of 6 iterations, no temporal term)
+// from its grid elbow and from the elbow half bent, the best kept if it beats the cost by
+// `margin`: an unrefined grid pose scores worse than a refined pose with the arm in the wrong
+// place (pose_init.cc, RefinedArmStarts); about 40 ms a refinement.
 struct LimbSearchResult {
   Eigen::VectorXd q;            // the pose kept: q itself unless `moved`
   bool moved = false;           // a limb moved and the refined pose scored better
@@ -130,12 +141,13 @@ struct LimbSearchResult {
   double cost_before = 0;       // q's silhouette cost (search resolution)
   double cost = 0;              // the kept pose's
   int scored = 0;               // poses scored
+  int starts_refined = 0;       // refined starts run (refined_starts, below)
   PoseRefineResult refinement;  // when moved
 };
 Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTarget& target,
                                      const PoseFitData& fit, const Eigen::VectorXd& q, double cost,
                                      double margin, const PoseRefineOptions& refine, int threads,
-                                     PoseRefiner* refiner);
+                                     PoseRefiner* refiner, int refined_starts = 0);
 
 // The mirror image of pose q of a canonical-skeleton body in the vertical plane through the
 // root along its heading: left and right joints' values swapped, the lateral-bend and twist of

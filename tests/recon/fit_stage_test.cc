@@ -270,6 +270,65 @@ TEST(FitStageTest, MakeHumanSubject) {
   EXPECT_LE(acc.joint_offset_free, 0.025);
 }
 
+// The MakeHuman body in CMU clip 131_01 from source frame 520, as the accuracy benchmark renders
+// it (cameras 5 m out, focal length 700 px): its poses from nothing, found on the template at the
+// estimated stature, put an arm on the wrong side in 2 of 5 fit frames (frame 12's left wrist
+// 404 mm off, frame 39's wrists 250 and 198 mm). The limbs searched again on the personalised
+// body (FitStageOptions::limb_research, opt-in) find them, and the shape is fitted again.
+TEST(FitStageTest, MakeHumanFitFramesKeepNoArmOnTheWrongSide) {
+  MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/131_01.bvh");
+  MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
+  SynthOptions so;
+  so.out_dir = ScratchDir("fit_stage_test_makehuman_131");
+  so.subject = SynthSubject::kMakeHuman;
+  so.makehuman_dir = mh.parent_path();
+  so.bvh_path = bvh;
+  so.first_frame = 520;
+  so.num_frames = 40;
+  so.centre_path = true;
+  so.rig.radius = 5;
+  so.rig.focal_length_px = 700;
+  so.EnableRealism();
+  so.write_truth_meshes = false;
+  auto synth = WriteSyntheticCapture(so);
+  ASSERT_TRUE(synth.ok()) << synth.status().ToString();
+  auto capture = Capture::Open(so.out_dir);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  FitStageOptions fo;
+  fo.fit_frames = 5;
+  fo.write_overlays = false;
+  fo.limb_research = true;
+  auto report = RunFit(*capture, fo, so.out_dir / "fit");
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  std::ifstream in(so.out_dir / "truth" / "joints.json");
+  const json truth = json::parse(in);
+  const std::vector<std::string> names = truth["joint_names"].get<std::vector<std::string>>();
+  const Skeleton& sk = report->body.skeleton;
+  double worst = 0;
+  for (const FitFrameReport& fr : report->frames) {
+    const Points3 joints = ForwardKinematics(sk, fr.q).JointPositions();
+    for (const json& f : truth["frames"]) {
+      if (f["index"].get<int>() != fr.frame) continue;
+      for (const char* wrist : {"left_wrist", "right_wrist"}) {
+        const int t =
+            static_cast<int>(std::find(names.begin(), names.end(), wrist) - names.begin());
+        const int j = sk.Find(wrist);
+        ASSERT_GE(j, 0);
+        ASSERT_LT(t, static_cast<int>(names.size()));
+        const std::vector<double> p = f["joints"][t].get<std::vector<double>>();
+        const double e = (joints.row(j).transpose() - Vec3(p[0], p[1], p[2])).norm();
+        std::printf("frame %d %s %.0f mm off\n", fr.frame, wrist, 1000 * e);
+        worst = std::max(worst, e);
+      }
+    }
+  }
+  std::printf("limbs searched again and moved in %zu frames, %.1f s\n",
+              report->limbs_researched.size(), report->seconds_limb_research);
+  // Measured 84 mm at worst (the rigs' joints differ by 40-80 mm at the wrists: the MakeHuman
+  // test above), against 404 mm without the second search.
+  EXPECT_LT(worst, 0.15);
+}
+
 // An upright box of the given footprint and height standing on the floor at (x, y).
 TriMesh Box(double x, double y, double width, double depth, double height) {
   TriMesh m;

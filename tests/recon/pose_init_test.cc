@@ -13,6 +13,7 @@
 #include "model/canonical_skeleton.h"
 #include "model/kinematics.h"
 #include "recon/camera/rig.h"
+#include "recon/fit/fit_stage.h"
 #include "recon/hull/visual_hull.h"
 #include "recon/raycast/mesh_raster.h"
 #include "recon/synth/procedural_motion.h"
@@ -62,10 +63,11 @@ class PoseInitTest : public ::testing::Test {
     delete body_;
   }
 
-  // Masks, hull and silhouette target of the body at pose q.
-  static Frame MakeFrame(const Eigen::VectorXd& q, const std::vector<Camera>& cameras) {
+  // Masks, hull and silhouette target of the body (or of `subject`) at pose q.
+  static Frame MakeFrame(const Eigen::VectorXd& q, const std::vector<Camera>& cameras,
+                         const BodyModel* subject = nullptr) {
     Frame f;
-    const TriMesh posed = body_->PosedMesh(q);
+    const TriMesh posed = (subject != nullptr ? *subject : *body_).PosedMesh(q);
     for (const Camera& c : cameras) f.masks.push_back(RasteriseSilhouette(c, posed));
     VisualHullOptions ho;
     ho.voxel_size = 0.01;
@@ -449,6 +451,75 @@ TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
   // these clean masks). The accuracy benchmark's noisy capture of this pose is where the first
   // stage's fold decides (recon/fit/pose_init.cc, Limbs).
   EXPECT_LT(wrist_error(r->q), 0.1);
+}
+
+// An arm fitted overhead while it hangs bent at the side (the pose from nothing of the accuracy
+// benchmark's MakeHuman 131_01 capture at fit frames 139 and 158: the wrist 500-580 mm off),
+// searched with and without the arms' refined starts (SearchLimbs' refined_starts): both must
+// bring it down, the refined starts must run only when asked for, and a negative count is an
+// error. On these masks (another body than the one searched, but no noise) the grid alone finds
+// the arm too; on the noisy MakeHuman capture it does not, and the refined starts decide there
+// (fit_stage_test, MakeHumanFitFramesKeepNoArmOnTheWrongSide).
+TEST_F(PoseInitTest, RefinedStartsBringDownAnArmFittedOverhead) {
+  const Skeleton& sk = body_->skeleton;
+  const Eigen::VectorXd truth = Moved(LimbSearchPose(), {{"right_shoulder.abduction", -0.96},
+                                                         {"right_shoulder.flexion", 0.43},
+                                                         {"right_shoulder.twist", 0.38},
+                                                         {"right_elbow.flexion", 1.17}});
+  // The masks of another body than the one searched (as a personalised model is never the
+  // subject exactly): broader, heavier, with shorter upper arms.
+  ShapeParams other;
+  other.stature = 1.70;
+  other.chest_girth = 1.2;
+  other.waist_girth = 1.2;
+  other.thigh_girth = 1.2;
+  other.upper_arm_girth = 1.25;
+  other.upper_arm_length = 0.9;
+  auto subject = MakeTemplateBody(other);
+  ASSERT_TRUE(subject.ok()) << subject.status().ToString();
+  const Frame frame = MakeFrame(truth, *cameras_, &*subject);
+  ASSERT_NE(frame.caster, nullptr);
+  ASSERT_NE(frame.target, nullptr);
+  const PoseFitData fit = MakePoseFitData(&frame.hull.mesh, frame.caster.get(), *frame.target);
+  auto refiner = PoseRefiner::Create(*body_);
+  ASSERT_TRUE(refiner.ok()) << refiner.status().ToString();
+  const PoseInitOptions init;
+  const int refined_starts = FitStageOptions().limb_research_starts;  // as the fit's second search
+  ASSERT_GT(refined_starts, 0);
+  // The arm overhead as the fit had it, refined there as the fit's pose was.
+  auto overhead = refiner->get()->Refine(Moved(truth, {{"right_shoulder.abduction", 2.11},
+                                                       {"right_shoulder.flexion", 2.42},
+                                                       {"right_shoulder.twist", -0.15},
+                                                       {"right_elbow.flexion", 0.49}}),
+                                         fit, init.full);
+  ASSERT_TRUE(overhead.ok()) << overhead.status().ToString();
+  const int wrist = sk.Find("right_wrist");
+  ASSERT_GE(wrist, 0);
+  auto wrist_error = [&](const Eigen::VectorXd& q) {
+    return (ForwardKinematics(sk, q).JointPositions().row(wrist) -
+            ForwardKinematics(sk, truth).JointPositions().row(wrist))
+        .norm();
+  };
+  double wrist_after[2] = {0, 0};
+  for (const int starts : {0, refined_starts}) {
+    auto r = SearchLimbs(*body_, *frame.target, fit, overhead->q, -1.0, init.limb_margin, init.full,
+                         0, refiner->get(), starts);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    wrist_after[starts > 0] = wrist_error(r->q);
+    std::printf(
+        "refined starts %d: wrist %.0f mm -> %.0f mm off, cost %.4f -> %.4f (truth %.4f), %d "
+        "poses, %d refined starts\n",
+        starts, 1000 * wrist_error(overhead->q), 1000 * wrist_error(r->q), r->cost_before, r->cost,
+        ScoreMesh(*frame.target, body_->PosedMesh(truth)).cost, r->scored, r->starts_refined);
+    EXPECT_EQ(r->starts_refined > 0, starts > 0);
+  }
+  EXPECT_GT(wrist_error(overhead->q), 0.3);
+  EXPECT_LT(wrist_after[0], 0.05);
+  EXPECT_LT(wrist_after[1], 0.05);
+  // A negative count is an error.
+  EXPECT_FALSE(SearchLimbs(*body_, *frame.target, fit, truth, -1.0, init.limb_margin, init.full, 0,
+                           refiner->get(), -1)
+                   .ok());
 }
 
 // As tracking calls it: the frame's data carry the prediction as the temporal reference, and the

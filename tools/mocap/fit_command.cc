@@ -49,6 +49,9 @@ void AddFitCommand(CLI::App& app, Context& context) {
                   "weight pulling the shape parameters towards the template's proportions")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
+  cmd->add_flag("--limb-research", opts->limb_research,
+                "after the shape fit, search each fit frame's limbs again on the personalised "
+                "body and fit the shape again where a limb moved far (slower)");
   cmd->add_flag("--no-overlays", *no_overlays, "do not write overlays/");
   cmd->callback([flags, opts, out, masks_from, no_overlays, no_shape, no_field, candidates,
                  &context] {

@@ -104,6 +104,9 @@ void AddRunCommand(CLI::App& app, Context& context) {
   cmd->add_flag("--no-limb-search", *no_limb_search,
                 "do not search each arm and leg on its own after a pose from nothing at the "
                 "fit frames");
+  cmd->add_flag("--limb-research", opts->fit.limb_research,
+                "after the shape fit, search each fit frame's limbs again on the personalised "
+                "body and fit the shape again where a limb moved far (slower)");
   cmd->add_flag("--no-track-limb-search", *no_track_limb_search,
                 "do not search each arm and leg on its own where a tracked frame's agreement "
                 "drops");
