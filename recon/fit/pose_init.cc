@@ -293,6 +293,34 @@ std::vector<double> ScoreAll(const SearchCost& cost_of, const std::vector<Eigen:
   return cost;
 }
 
+// The first stage's poses of a limb: q with each swing of the grid, the distal joint as it is,
+// straight and folded; only swings more than `away` (radians) from q's in either dof when away
+// > 0. `swings` (optional) gets each pose's swing.
+std::vector<Eigen::VectorXd> SwingGrid(const Skeleton& sk, const LimbDofs& limb,
+                                       const Eigen::VectorXd& q, double away,
+                                       std::vector<std::pair<double, double>>* swings) {
+  std::vector<double> bends = {q[limb.bend], 0.0};
+  bends.insert(bends.end(), limb.folded.begin(), limb.folded.end());
+  std::vector<Eigen::VectorXd> trials;
+  for (const double a : limb.a_values) {
+    for (const double b : limb.b_values) {
+      if (away > 0 &&
+          !(std::abs(a - q[limb.swing_a]) > away || std::abs(b - q[limb.swing_b]) > away)) {
+        continue;
+      }
+      for (const double bend : bends) {
+        Eigen::VectorXd t = q;
+        t[limb.swing_a] = a;
+        t[limb.swing_b] = b;
+        t[limb.bend] = bend;
+        trials.push_back(ClampToLimits(sk, t));
+        if (swings != nullptr) swings->emplace_back(a, b);
+      }
+    }
+  }
+  return trials;
+}
+
 // The limb search (see pose_init.h): from q, of search-resolution cost *cost, the two sides'
 // legs and then arms swapped (taken from the mirror image), then each limb in turn over its
 // grid, holding the rest of the body. A change is kept when it lowers the cost by more than
@@ -336,22 +364,8 @@ Eigen::VectorXd SearchLimbsFrom(const BodyModel& model, const SearchCost& cost_o
   }
   for (const LimbDofs& limb : limbs) {
     // Stage 1: the swing grid, with the distal joint as it is, straight and folded.
-    std::vector<Eigen::VectorXd> trials;
     std::vector<std::pair<double, double>> swings;
-    std::vector<double> bends = {q[limb.bend], 0.0};
-    bends.insert(bends.end(), limb.folded.begin(), limb.folded.end());
-    for (const double a : limb.a_values) {
-      for (const double b : limb.b_values) {
-        for (const double bend : bends) {
-          Eigen::VectorXd t = q;
-          t[limb.swing_a] = a;
-          t[limb.swing_b] = b;
-          t[limb.bend] = bend;
-          trials.push_back(ClampToLimits(sk, t));
-          swings.emplace_back(a, b);
-        }
-      }
-    }
+    const std::vector<Eigen::VectorXd> trials = SwingGrid(sk, limb, q, 0, &swings);
     const std::vector<double> c = ScoreAll(cost_of, trials, threads);
     *scored += static_cast<int>(trials.size());
     std::vector<int> order(trials.size());
@@ -404,23 +418,7 @@ Eigen::VectorXd RefinedArmStarts(const BodyModel& model, const SearchCost& cost_
   const double away = 25 * kPi / 180, apart = 45 * kPi / 180, half_bent = 70 * kPi / 180;
   for (const LimbDofs& limb : limbs) {
     if (!limb.arm) continue;
-    std::vector<Eigen::VectorXd> trials;
-    std::vector<double> bends = {q[limb.bend], 0.0};
-    bends.insert(bends.end(), limb.folded.begin(), limb.folded.end());
-    for (const double a : limb.a_values) {
-      for (const double b : limb.b_values) {
-        if (!(std::abs(a - q[limb.swing_a]) > away || std::abs(b - q[limb.swing_b]) > away)) {
-          continue;
-        }
-        for (const double bend : bends) {
-          Eigen::VectorXd t = q;
-          t[limb.swing_a] = a;
-          t[limb.swing_b] = b;
-          t[limb.bend] = bend;
-          trials.push_back(ClampToLimits(sk, t));
-        }
-      }
-    }
+    const std::vector<Eigen::VectorXd> trials = SwingGrid(sk, limb, q, away, nullptr);
     const std::vector<double> c = ScoreAll(cost_of, trials, threads);
     *scored += static_cast<int>(trials.size());
     std::vector<int> order(trials.size());

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -128,6 +129,18 @@ class PoseInitTest : public ::testing::Test {
     q[1] = -0.1;
     q[3] = 1.3;
     return q;
+  }
+
+  // Distance between one joint's positions at two poses (m).
+  static double JointDistance(const Eigen::VectorXd& a, const Eigen::VectorXd& b,
+                              const std::string& joint) {
+    const Skeleton& sk = body_->skeleton;
+    const int j = sk.Find(joint);
+    EXPECT_GE(j, 0) << joint;
+    if (j < 0) return std::numeric_limits<double>::infinity();
+    return (ForwardKinematics(sk, a).JointPositions().row(j) -
+            ForwardKinematics(sk, b).JointPositions().row(j))
+        .norm();
   }
 
   // Mean distance between the joints of two poses (m).
@@ -430,12 +443,8 @@ TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
   auto r = SearchLimbs(*body_, *frame.target, fit, hanging, -1.0, init.limb_margin, init.full, 0,
                        refiner->get());
   ASSERT_TRUE(r.ok()) << r.status().ToString();
-  const int wrist = sk.Find("right_wrist");
-  ASSERT_GE(wrist, 0);
   auto wrist_error = [&](const Eigen::VectorXd& q) {
-    return (ForwardKinematics(sk, q).JointPositions().row(wrist) -
-            ForwardKinematics(sk, truth).JointPositions().row(wrist))
-        .norm();
+    return JointDistance(q, truth, "right_wrist");
   };
   std::printf(
       "folded forearm: wrist %.0f mm -> %.0f mm off, joints %.1f -> %.1f mm, cost %.4f -> %.4f "
@@ -461,7 +470,6 @@ TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
 // the arm too; on the noisy MakeHuman capture it does not, and the refined starts decide there
 // (fit_stage_test, MakeHumanFitFramesKeepNoArmOnTheWrongSide).
 TEST_F(PoseInitTest, RefinedStartsBringDownAnArmFittedOverhead) {
-  const Skeleton& sk = body_->skeleton;
   const Eigen::VectorXd truth = Moved(LimbSearchPose(), {{"right_shoulder.abduction", -0.96},
                                                          {"right_shoulder.flexion", 0.43},
                                                          {"right_shoulder.twist", 0.38},
@@ -493,12 +501,8 @@ TEST_F(PoseInitTest, RefinedStartsBringDownAnArmFittedOverhead) {
                                                        {"right_elbow.flexion", 0.49}}),
                                          fit, init.full);
   ASSERT_TRUE(overhead.ok()) << overhead.status().ToString();
-  const int wrist = sk.Find("right_wrist");
-  ASSERT_GE(wrist, 0);
   auto wrist_error = [&](const Eigen::VectorXd& q) {
-    return (ForwardKinematics(sk, q).JointPositions().row(wrist) -
-            ForwardKinematics(sk, truth).JointPositions().row(wrist))
-        .norm();
+    return JointDistance(q, truth, "right_wrist");
   };
   double wrist_after[2] = {0, 0};
   for (const int starts : {0, refined_starts}) {
