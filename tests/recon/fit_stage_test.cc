@@ -237,17 +237,24 @@ TEST(FitStageTest, PersonalisesAFarFromDefaultTemplateSubject) {
   // vertices more than 5 mm outside it, and mask noise leaves hands and forearms 30-40 mm out.
 }
 
+// A synthetic capture of the MakeHuman body (its base mesh at `mh`) driven by the BVH file `bvh`,
+// into the scratch folder `name`; the caller sets the frames and the rest.
+SynthOptions MakeHumanCapture(const std::string& name, const fs::path& mh, const fs::path& bvh) {
+  SynthOptions so;
+  so.out_dir = ScratchDir(name);
+  so.subject = SynthSubject::kMakeHuman;
+  so.makehuman_dir = mh.parent_path();
+  so.bvh_path = bvh;
+  return so;
+}
+
 // The MakeHuman body (another mesh, rig and proportions than the template's) walking CMU clip
 // 12_03. Its canonical joints come from its own rig, whose joint centres sit elsewhere in the
 // body than the template's (its upper arm is 0.23 m, the template's proportions give 0.30 m).
 TEST(FitStageTest, MakeHumanSubject) {
   MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
   MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
-  SynthOptions so;
-  so.out_dir = ScratchDir("fit_stage_test_makehuman");
-  so.subject = SynthSubject::kMakeHuman;
-  so.makehuman_dir = mh.parent_path();
-  so.bvh_path = bvh;
+  SynthOptions so = MakeHumanCapture("fit_stage_test_makehuman", mh, bvh);
   so.num_frames = 30;
   so.EnableRealism();
   auto synth = WriteSyntheticCapture(so);
@@ -278,11 +285,7 @@ TEST(FitStageTest, MakeHumanSubject) {
 TEST(FitStageTest, MakeHumanFitFramesKeepNoArmOnTheWrongSide) {
   MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/131_01.bvh");
   MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
-  SynthOptions so;
-  so.out_dir = ScratchDir("fit_stage_test_makehuman_131");
-  so.subject = SynthSubject::kMakeHuman;
-  so.makehuman_dir = mh.parent_path();
-  so.bvh_path = bvh;
+  SynthOptions so = MakeHumanCapture("fit_stage_test_makehuman_131", mh, bvh);
   so.first_frame = 520;
   so.num_frames = 40;
   so.centre_path = true;
