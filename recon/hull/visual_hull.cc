@@ -430,6 +430,50 @@ double FieldAt(const std::vector<View>& views, const Lattice& l, int tolerance, 
   return values[tolerance];
 }
 
+// Bounds on one view's field value (SignedDistanceAt times depth / focal, as FieldAt forms it) over
+// every point within `radius` of `centre`, when the view certainly sees all those points and
+// their pixels interpolate inside the region of interest, where the signed distance is exact;
+// false otherwise (no bounds). Between pixel centres of either kind the exact signed distance
+// changes by at most 1 a pixel, so its bilinear interpolation changes by at most sqrt(2) per pixel
+// of the projection's displacement, which the footprint radius of ClassifySphere bounds; the
+// camera-frame depth changes by at most the radius. Slack covers the single-precision table and
+// the rounding of the products.
+bool ViewFieldBounds(const View& v, const Vec3& centre, double radius, double* lo, double* hi) {
+  if (!v.pinhole || v.roi.empty()) return false;
+  const Camera& cam = *v.camera;
+  const Vec3 pc = cam.CamFromWorld(centre);
+  const double z = pc.z();
+  if (z <= Camera::kMinDepth || z - radius <= Camera::kMinDepth || z - radius <= 0.25 * z) {
+    return false;
+  }
+  const double inv_z = 1.0 / z;
+  const double x = pc.x() * inv_z, y = pc.y() * inv_z;
+  const Mat3& K = cam.K;
+  const Eigen::Vector2d px(K(0, 0) * x + K(0, 1) * y + K(0, 2), K(1, 1) * y + K(1, 2));
+  const double sigma =
+      v.max_focal * inv_z * (1.0 + 0.5 * (pc.x() * pc.x() + pc.y() * pc.y()) * (inv_z * inv_z));
+  const double grow = z / (z - radius);
+  const double r_px = sigma * radius * grow * grow * 1.05 + 1e-3;
+  const double xa = px.x() - r_px, xb = px.x() + r_px, ya = px.y() - r_px, yb = px.y() + r_px;
+  // Every point seen (InImage), and SignedDistanceAt's common case for every pixel position in the
+  // footprint: the four pixels it blends all inside the region of interest.
+  if (!(xa >= -0.5 && ya >= -0.5 && xb < v.width - 0.5 && yb < v.height - 0.5)) return false;
+  if (!(xa - v.roi.x >= 0 && ya - v.roi.y >= 0 && xb - v.roi.x < v.roi.width - 1 &&
+        yb - v.roi.y < v.roi.height - 1)) {
+    return false;
+  }
+  const double sd = SignedDistanceAt(v, px);
+  const double spread = 1.4143 * r_px * (1 + 1e-5) + 1e-4 * (1 + std::abs(sd));
+  const double s0 = sd - spread, s1 = sd + spread;
+  const double z0 = z - radius, z1 = z + radius;
+  const double a = s0 * z0, b = s0 * z1, c = s1 * z0, d = s1 * z1;
+  const double inv_focal = 1.0 / v.focal;
+  const double slack = 1e-9 * (std::abs(a) + std::abs(b) + std::abs(c) + std::abs(d)) + 1e-12;
+  *lo = (std::min(std::min(a, b), std::min(c, d)) - slack) * inv_focal;
+  *hi = (std::max(std::max(a, b), std::max(c, d)) + slack) * inv_focal;
+  return true;
+}
+
 // FieldAt at up to kFieldBatch lattice points at once, `values[p]` for `points[p]`: view after
 // view over all the points, which project close together, so that the tables' cache lines are
 // shared and the work of different points overlaps. The values are exactly FieldAt's. For the
@@ -437,7 +481,11 @@ double FieldAt(const std::vector<View>& views, const Lattice& l, int tolerance, 
 // a view's work: each view's value is first estimated with the focal length's reciprocal (within
 // 4 units in the last place of the exact quotient), and the exact quotient is taken only for the
 // views whose estimate comes within 1e-12 (relative) of the largest estimate, which always
-// include the view of the exact maximum.
+// include the view of the exact maximum. Before that, the views that cannot be among the
+// (tolerance + 1) largest at any of the points are left out (ViewFieldBounds over the sphere
+// around the points): near the hull's surface most views see the points well inside their
+// silhouettes, and only the one or two whose outlines make that part of the surface decide it
+// (on hull_benchmark's masks, 62% of the views of the carving's single points are left out).
 constexpr int kFieldBatch = 64;
 void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance, int min_views,
                 double inside_value, const std::array<int, 3>* points, int num_points,
@@ -450,7 +498,48 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
     }
     return;
   }
+  // Views that cannot decide any of the points: the value there is certainly below the
+  // (tolerance + 1)-th largest, which removing them leaves as it is (ViewFieldBounds, over the
+  // sphere around the points' box). They certainly see every point, and count as seeing it.
+  bool skip[64];
+  int num_skipped = 0;
+  {
+    std::array<int, 3> box_lo = points[0], box_hi = points[0];
+    for (int p = 1; p < num_points; ++p) {
+      for (int a = 0; a < 3; ++a) {
+        box_lo[a] = std::min(box_lo[a], points[p][a]);
+        box_hi[a] = std::max(box_hi[a], points[p][a]);
+      }
+    }
+    const Vec3 centre = l.min + l.spacing * Vec3(0.5 * (box_lo[0] + box_hi[0]) + 0.5,
+                                                 0.5 * (box_lo[1] + box_hi[1]) + 0.5,
+                                                 0.5 * (box_lo[2] + box_hi[2]) + 0.5);
+    const double radius =
+        0.5 * l.spacing *
+            Vec3(box_hi[0] - box_lo[0], box_hi[1] - box_lo[1], box_hi[2] - box_lo[2]).norm() *
+            (1 + 1e-9) +
+        1e-9 * l.spacing;
+    double lo[64], hi[64], lows[64];
+    bool bounded[64];
+    int num_bounded = 0;
+    for (int vi = 0; vi < n; ++vi) {
+      skip[vi] = false;
+      bounded[vi] = ViewFieldBounds(views[vi], centre, radius, &lo[vi], &hi[vi]);
+      if (bounded[vi]) lows[num_bounded++] = lo[vi];
+    }
+    if (num_bounded > tolerance) {
+      std::nth_element(lows, lows + tolerance, lows + num_bounded, std::greater<double>());
+      const double floor_value = lows[tolerance];
+      for (int vi = 0; vi < n; ++vi) {
+        if (bounded[vi] && hi[vi] < floor_value) {
+          skip[vi] = true;
+          ++num_skipped;
+        }
+      }
+    }
+  }
   int seen[kFieldBatch];
+  int stored[kFieldBatch];
   double largest[kFieldBatch];
   // Per point and view (point-major, n per point): signed distance times depth, and for the
   // strict hull its estimated quotient (-infinity where the view does not see the point). With a
@@ -463,13 +552,18 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
   double* const product = products.data();
   double* const estimate = estimates.data();
   for (int p = 0; p < num_points; ++p) {
-    seen[p] = 0;
+    seen[p] = num_skipped;
+    stored[p] = 0;
     largest[p] = -std::numeric_limits<double>::infinity();
   }
   constexpr double kUnseen = -std::numeric_limits<double>::infinity();
   for (int vi = 0; vi < n; ++vi) {
     const View& v = views[vi];
     const double inv_focal = 1.0 / v.focal;
+    if (skip[vi]) {
+      for (int p = 0; p < num_points; ++p) estimate[static_cast<size_t>(p) * n + vi] = kUnseen;
+      continue;
+    }
     for (int p = 0; p < num_points; ++p) {
       const size_t at = static_cast<size_t>(p) * n + vi;
       Eigen::Vector2d px;
@@ -485,7 +579,7 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
         estimate[at] = e;
         largest[p] = std::max(largest[p], e);
       } else {
-        product[static_cast<size_t>(p) * n + seen[p]] = x / v.focal;
+        product[static_cast<size_t>(p) * n + stored[p]++] = x / v.focal;
       }
       ++seen[p];
     }
@@ -508,7 +602,7 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
       values[p] = best;
     } else {
       double* first = &product[static_cast<size_t>(p) * n];
-      std::nth_element(first, first + tolerance, first + seen[p], std::greater<double>());
+      std::nth_element(first, first + tolerance, first + stored[p], std::greater<double>());
       values[p] = first[tolerance];
     }
   }
@@ -714,22 +808,7 @@ class Carver {
     }
     const int half = size / 2;
     if (half == 1 && !exhaustive_) {
-      // The single points of the block, in the order of the recursion below, evaluated together.
-      std::array<int, 3> points[8];
-      int np = 0;
-      for (int dz = 0; dz < 2; ++dz) {
-        for (int dy = 0; dy < 2; ++dy) {
-          for (int dx = 0; dx < 2; ++dx) {
-            const std::array<int, 3> c = {lo[0] + dx, lo[1] + dy, lo[2] + dz};
-            if (c[0] >= l_.dims[0] || c[1] >= l_.dims[1] || c[2] >= l_.dims[2]) continue;
-            points[np++] = c;
-          }
-        }
-      }
-      double values[8];
-      FieldBatch(views_, l_, tolerance_, min_views_, inside_value(), points, np, values);
-      out->tested[level + 1] += np;
-      for (int p = 0; p < np; ++p) out->samples.push_back({points[p], values[p]});
+      BatchPoints(lo, level, out);
       return;
     }
     for (int dz = 0; dz < 2; ++dz) {
@@ -744,6 +823,26 @@ class Carver {
   }
 
  private:
+  // The single points of the block of 2 x 2 x 2 at `lo` (level `level`), in the order of the
+  // recursion, evaluated together.
+  void BatchPoints(const std::array<int, 3>& lo, int level, BlockOutput* out) const {
+    std::array<int, 3> points[8];
+    int np = 0;
+    for (int dz = 0; dz < 2; ++dz) {
+      for (int dy = 0; dy < 2; ++dy) {
+        for (int dx = 0; dx < 2; ++dx) {
+          const std::array<int, 3> c = {lo[0] + dx, lo[1] + dy, lo[2] + dz};
+          if (c[0] >= l_.dims[0] || c[1] >= l_.dims[1] || c[2] >= l_.dims[2]) continue;
+          points[np++] = c;
+        }
+      }
+    }
+    double values[8];
+    FieldBatch(views_, l_, tolerance_, min_views_, inside_value(), points, np, values);
+    out->tested[level + 1] += np;
+    for (int p = 0; p < np; ++p) out->samples.push_back({points[p], values[p]});
+  }
+
   const std::vector<View>& views_;
   const Lattice& l_;
   int tolerance_;
