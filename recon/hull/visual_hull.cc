@@ -430,6 +430,43 @@ double FieldAt(const std::vector<View>& views, const Lattice& l, int tolerance, 
   return values[tolerance];
 }
 
+// The projection `px` of a sphere's centre (camera-frame position `pc`) and a radius `r_px`
+// (pixels) within which every point of the sphere projects; false when the sphere comes too close
+// to (or behind) the camera's plane for the bound, or the centre does not project.
+bool SphereFootprint(const View& v, const Vec3& centre, const Vec3& pc, double radius,
+                     Eigen::Vector2d* px, double* r_px) {
+  const Camera& cam = *v.camera;
+  const double z = pc.z();
+  if (z <= Camera::kMinDepth || z - radius <= 0.25 * z) return false;
+  const double inv_z = 1.0 / z;
+  if (v.pinhole) {
+    const double x = pc.x() * inv_z, y = pc.y() * inv_z;
+    const Mat3& K = cam.K;
+    *px = Eigen::Vector2d(K(0, 0) * x + K(0, 1) * y + K(0, 2), K(1, 1) * y + K(1, 2));
+  } else if (!cam.Project(centre, px)) {
+    return false;
+  }
+  // The footprint's radius: a bound on the projection Jacobian's largest singular value at the
+  // centre times the radius, grown by (z / (z - r))^2 for the change of 1/z (and of the off-axis
+  // slope) across the sphere and 5% for the change of the distortion, plus a thousandth of a
+  // pixel for the rounding of the projections.
+  double sigma;
+  if (v.pinhole) {
+    // J = K2 [1/z 0 -x/z^2; 0 1/z -y/z^2] R: |K2| <= max_focal, |[I -q]| = sqrt(1 + |q|^2),
+    // bounded by 1 + |q|^2 / 2 (1% more at the corner of a 60 degree view, and no square root).
+    sigma =
+        v.max_focal * inv_z * (1.0 + 0.5 * (pc.x() * pc.x() + pc.y() * pc.y()) * (inv_z * inv_z));
+  } else {
+    const Eigen::Matrix<double, 2, 3> J = cam.ProjectionJacobian(centre);
+    const Eigen::Matrix2d JJt = J * J.transpose();
+    const double tr = JJt.trace(), det = JJt.determinant();
+    sigma = std::sqrt(0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det)));
+  }
+  const double grow = z / (z - radius);
+  *r_px = sigma * radius * grow * grow * 1.05 + 1e-3;
+  return true;
+}
+
 // Bounds on one view's field value (SignedDistanceAt times depth / focal, as FieldAt forms it) over
 // every point within `radius` of `centre`, when the view certainly sees all those points and
 // their pixels interpolate inside the region of interest, where the signed distance is exact;
@@ -440,20 +477,13 @@ double FieldAt(const std::vector<View>& views, const Lattice& l, int tolerance, 
 // the rounding of the products.
 bool ViewFieldBounds(const View& v, const Vec3& centre, double radius, double* lo, double* hi) {
   if (!v.pinhole || v.roi.empty()) return false;
-  const Camera& cam = *v.camera;
-  const Vec3 pc = cam.CamFromWorld(centre);
+  const Vec3 pc = v.camera->CamFromWorld(centre);
   const double z = pc.z();
-  if (z <= Camera::kMinDepth || z - radius <= Camera::kMinDepth || z - radius <= 0.25 * z) {
+  Eigen::Vector2d px;
+  double r_px;
+  if (z - radius <= Camera::kMinDepth || !SphereFootprint(v, centre, pc, radius, &px, &r_px)) {
     return false;
   }
-  const double inv_z = 1.0 / z;
-  const double x = pc.x() * inv_z, y = pc.y() * inv_z;
-  const Mat3& K = cam.K;
-  const Eigen::Vector2d px(K(0, 0) * x + K(0, 1) * y + K(0, 2), K(1, 1) * y + K(1, 2));
-  const double sigma =
-      v.max_focal * inv_z * (1.0 + 0.5 * (pc.x() * pc.x() + pc.y() * pc.y()) * (inv_z * inv_z));
-  const double grow = z / (z - radius);
-  const double r_px = sigma * radius * grow * grow * 1.05 + 1e-3;
   const double xa = px.x() - r_px, xb = px.x() + r_px, ya = px.y() - r_px, yb = px.y() + r_px;
   // Every point seen (InImage), and SignedDistanceAt's common case for every pixel position in the
   // footprint: the four pixels it blends all inside the region of interest.
@@ -634,40 +664,12 @@ enum class Verdict {
 
 // Classifies a sphere (centre, radius in metres) against one view's silhouette cone and image.
 Verdict ClassifySphere(const View& v, const Vec3& centre, double radius) {
-  const Camera& cam = *v.camera;
-  const Vec3 pc = cam.CamFromWorld(centre);
-  const double z = pc.z();
+  const Vec3 pc = v.camera->CamFromWorld(centre);
   // Wholly behind the camera's plane: no point of it projects.
-  if (z + radius <= Camera::kMinDepth) return Verdict::kUnseen;
-  // Too close to (or behind) the camera's plane for the footprint bound below.
-  if (z <= Camera::kMinDepth || z - radius <= 0.25 * z) return Verdict::kUnknown;
+  if (pc.z() + radius <= Camera::kMinDepth) return Verdict::kUnseen;
   Eigen::Vector2d px;
-  const double inv_z = 1.0 / z;
-  if (v.pinhole) {
-    const double x = pc.x() * inv_z, y = pc.y() * inv_z;
-    const Mat3& K = cam.K;
-    px = Eigen::Vector2d(K(0, 0) * x + K(0, 1) * y + K(0, 2), K(1, 1) * y + K(1, 2));
-  } else if (!cam.Project(centre, &px)) {
-    return Verdict::kUnknown;
-  }
-  // The footprint's radius: a bound on the projection Jacobian's largest singular value at the
-  // centre times the radius, grown by (z / (z - r))^2 for the change of 1/z (and of the off-axis
-  // slope) across the sphere and 5% for the change of the distortion, plus a thousandth of a
-  // pixel for the rounding of the projections.
-  double sigma;
-  if (v.pinhole) {
-    // J = K2 [1/z 0 -x/z^2; 0 1/z -y/z^2] R: |K2| <= max_focal, |[I -q]| = sqrt(1 + |q|^2),
-    // bounded by 1 + |q|^2 / 2 (1% more at the corner of a 60 degree view, and no square root).
-    sigma =
-        v.max_focal * inv_z * (1.0 + 0.5 * (pc.x() * pc.x() + pc.y() * pc.y()) * (inv_z * inv_z));
-  } else {
-    const Eigen::Matrix<double, 2, 3> J = cam.ProjectionJacobian(centre);
-    const Eigen::Matrix2d JJt = J * J.transpose();
-    const double tr = JJt.trace(), det = JJt.determinant();
-    sigma = std::sqrt(0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det)));
-  }
-  const double grow = z / (z - radius);
-  const double r_px = sigma * radius * grow * grow * 1.05 + 1e-3;
+  double r_px;
+  if (!SphereFootprint(v, centre, pc, radius, &px, &r_px)) return Verdict::kUnknown;
   // Every point of the sphere projects into the square [xa, xb] x [ya, yb].
   const double xa = px.x() - r_px, xb = px.x() + r_px, ya = px.y() - r_px, yb = px.y() + r_px;
   const double w = v.width, h = v.height;
