@@ -472,7 +472,7 @@ bool SphereFootprint(const View& v, const Vec3& centre, const Vec3& pc, double r
 // their pixels interpolate inside the region of interest, where the signed distance is exact;
 // false otherwise (no bounds). Between pixel centres of either kind the exact signed distance
 // changes by at most 1 a pixel, so its bilinear interpolation changes by at most sqrt(2) per pixel
-// of the projection's displacement, which the footprint radius of ClassifySphere bounds; the
+// of the projection's displacement, which SphereFootprint's radius bounds; the
 // camera-frame depth changes by at most the radius. Slack covers the single-precision table and
 // the rounding of the products.
 bool ViewFieldBounds(const View& v, const Vec3& centre, double radius, double* lo, double* hi) {
@@ -531,9 +531,9 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
   // Views that cannot decide any of the points: the value there is certainly below the
   // (tolerance + 1)-th largest, which removing them leaves as it is (ViewFieldBounds, over the
   // sphere around the points' box). They certainly see every point, and count as seeing it.
-  bool skip[64];
+  bool skip[64] = {};
   int num_skipped = 0;
-  {
+  if (num_points > 0) {
     std::array<int, 3> box_lo = points[0], box_hi = points[0];
     for (int p = 1; p < num_points; ++p) {
       for (int a = 0; a < 3; ++a) {
@@ -553,7 +553,6 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
     bool bounded[64];
     int num_bounded = 0;
     for (int vi = 0; vi < n; ++vi) {
-      skip[vi] = false;
       bounded[vi] = ViewFieldBounds(views[vi], centre, radius, &lo[vi], &hi[vi]);
       if (bounded[vi]) lows[num_bounded++] = lo[vi];
     }
