@@ -284,13 +284,13 @@ class LayerCaches {
   size_t Slot(int i, int j, int z) const {
     return static_cast<size_t>(z & 1) * layer_size_ + static_cast<size_t>(j) * nx_ + i;
   }
-  // The cached value of sample (i, j, z), or nullptr.
-  double* Value(int i, int j, int z) {
-    ValueEntry& e = values_[Slot(i, j, z)];
+  // The cached value at `slot` (Slot of a sample of layer z), or nullptr; and its store.
+  double* ValueAt(size_t slot, int z) {
+    ValueEntry& e = values_[slot];
     return e.layer == epoch_ + z ? &e.value : nullptr;
   }
-  double Store(int i, int j, int z, double v) {
-    values_[Slot(i, j, z)] = {epoch_ + z, v};
+  double StoreAt(size_t slot, int z, double v) {
+    values_[slot] = {epoch_ + z, v};
     return v;
   }
   // The vertex id of the edge of direction slot `code_slot` (CubeCases::code_slot) whose lower
@@ -342,21 +342,33 @@ void MarchCubes(const SampleLattice& lattice, const std::array<int, 3>* begin,
   faces.clear();
   out->bottom.clear();
   out->top.clear();
-  auto value_at = [&](int i, int j, int z) {
-    if (const double* v = cache.Value(i, j, z)) return *v;
-    return cache.Store(i, j, z, field(i, j, z));
-  };
   for (const std::array<int, 3>* q = begin; q != end; ++q) {
     const int i = (*q)[0], j = (*q)[1], k = (*q)[2];
     double v[8];
-    int mask = 0;
+    // The corners' cache slots: corner c is (i + (c & 1), j + ((c >> 1) & 1), k + (c >> 2)).
+    const size_t s0 = cache.Slot(i, j, k), s1 = cache.Slot(i, j, k + 1);
+    const size_t slots[8] = {s0, s0 + 1, s0 + nx, s0 + nx + 1, s1, s1 + 1, s1 + nx, s1 + nx + 1};
     for (int c = 0; c < 8; ++c) {
-      const int ci = i + (c & 1), cj = j + ((c >> 1) & 1), ck = k + ((c >> 2) & 1);
-      v[c] = value_at(ci, cj, ck);
-      // Samples on the lattice's boundary are outside, as in the dense extraction.
-      const bool boundary =
-          ci == 0 || cj == 0 || ck == 0 || ci == nx - 1 || cj == ny - 1 || ck == nz - 1;
-      if (!boundary && v[c] < iso) mask |= 1 << c;
+      const int ck = k + (c >> 2);
+      if (const double* cached = cache.ValueAt(slots[c], ck)) {
+        v[c] = *cached;
+      } else {
+        v[c] = cache.StoreAt(slots[c], ck, field(i + (c & 1), j + ((c >> 1) & 1), ck));
+      }
+    }
+    int mask = 0;
+    if (i > 0 && j > 0 && k > 0 && i + 2 < nx && j + 2 < ny && k + 2 < nz) {
+      for (int c = 0; c < 8; ++c) {
+        if (v[c] < iso) mask |= 1 << c;
+      }
+    } else {
+      for (int c = 0; c < 8; ++c) {
+        const int ci = i + (c & 1), cj = j + ((c >> 1) & 1), ck = k + ((c >> 2) & 1);
+        // Samples on the lattice's boundary are outside, as in the dense extraction.
+        const bool boundary =
+            ci == 0 || cj == 0 || ck == 0 || ci == nx - 1 || cj == ny - 1 || ck == nz - 1;
+        if (!boundary && v[c] < iso) mask |= 1 << c;
+      }
     }
     if (mask == 0 || mask == 255) continue;
     const CubeCases::Case& cube = cases.cases[mask];

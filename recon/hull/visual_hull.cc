@@ -217,6 +217,13 @@ void SignedDistanceOfMask(const cv::Mat& fg, cv::Mat* signed_dist) {
   for (int y = 0; y < h; ++y) {
     const uint8_t* row = fg.ptr<uint8_t>(y);
     const int64_t* c = &column[static_cast<size_t>(y) * w];
+    // The distances to background are needed at the row's foreground pixels only, from its first
+    // (x0) to its last (x1): a background pixel left of x0 - 1 (or right of x1 + 1) is farther
+    // from each of them than that one, and its value is as small (0), so the row's transform
+    // over [x0 - 1, x1 + 1] gives them exactly.
+    int x0 = 0, x1 = w - 1;
+    while (x0 < w && row[x0] == 0) ++x0;
+    while (x1 >= x0 && row[x1] == 0) --x1;
     // f_to_bg[q]: the squared column distance from q to background, where q's column reaches
     // background at all: for a background pixel it is 0 (itself). Likewise f_to_fg.
     for (int x = 0; x < w; ++x) {
@@ -224,7 +231,11 @@ void SignedDistanceOfMask(const cv::Mat& fg, cv::Mat* signed_dist) {
       f_to_bg[x] = f ? c[x] : 0;
       f_to_fg[x] = f ? 0 : c[x];
     }
-    SquaredDistance1D(f_to_bg.data(), w, d_bg.data(), v.data(), num.data(), den.data());
+    if (x0 <= x1) {
+      const int lo = std::max(0, x0 - 1), hi = std::min(w - 1, x1 + 1);
+      SquaredDistance1D(f_to_bg.data() + lo, hi - lo + 1, d_bg.data() + lo, v.data(), num.data(),
+                        den.data());
+    }
     SquaredDistance1D(f_to_fg.data(), w, d_fg.data(), v.data(), num.data(), den.data());
     float* sd = signed_dist->ptr<float>(y);
     for (int x = 0; x < w; ++x) {
@@ -557,8 +568,13 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
       if (bounded[vi]) lows[num_bounded++] = lo[vi];
     }
     if (num_bounded > tolerance) {
-      std::nth_element(lows, lows + tolerance, lows + num_bounded, std::greater<double>());
-      const double floor_value = lows[tolerance];
+      double floor_value;
+      if (tolerance == 0) {
+        floor_value = *std::max_element(lows, lows + num_bounded);
+      } else {
+        std::nth_element(lows, lows + tolerance, lows + num_bounded, std::greater<double>());
+        floor_value = lows[tolerance];
+      }
       for (int vi = 0; vi < n; ++vi) {
         if (bounded[vi] && hi[vi] < floor_value) {
           skip[vi] = true;
@@ -567,12 +583,18 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
       }
     }
   }
+  // The views evaluated, in view order.
+  int active[64];
+  int m = 0;  // their number
+  for (int vi = 0; vi < n; ++vi) {
+    if (!skip[vi]) active[m++] = vi;
+  }
   int seen[kFieldBatch];
   int stored[kFieldBatch];
   double largest[kFieldBatch];
-  // Per point and view (point-major, n per point): signed distance times depth, and for the
-  // strict hull its estimated quotient (-infinity where the view does not see the point). With a
-  // tolerance the first n entries of a point hold its views' exact values in view order instead.
+  // Per point and evaluated view (point-major, m per point): signed distance times depth, and for
+  // the strict hull its estimated quotient (-infinity where the view does not see the point). With
+  // a tolerance the first entries of a point hold its views' exact values in view order instead.
   thread_local std::vector<double> products, estimates;
   products.resize(static_cast<size_t>(kFieldBatch) * 64);
   estimates.resize(static_cast<size_t>(kFieldBatch) * 64);
@@ -586,15 +608,11 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
     largest[p] = -std::numeric_limits<double>::infinity();
   }
   constexpr double kUnseen = -std::numeric_limits<double>::infinity();
-  for (int vi = 0; vi < n; ++vi) {
-    const View& v = views[vi];
+  for (int a = 0; a < m; ++a) {
+    const View& v = views[active[a]];
     const double inv_focal = 1.0 / v.focal;
-    if (skip[vi]) {
-      for (int p = 0; p < num_points; ++p) estimate[static_cast<size_t>(p) * n + vi] = kUnseen;
-      continue;
-    }
     for (int p = 0; p < num_points; ++p) {
-      const size_t at = static_cast<size_t>(p) * n + vi;
+      const size_t at = static_cast<size_t>(p) * m + a;
       Eigen::Vector2d px;
       double depth;
       if (!ProjectLatticePoint(v, l, points[p][0], points[p][1], points[p][2], &px, &depth)) {
@@ -608,7 +626,7 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
         estimate[at] = e;
         largest[p] = std::max(largest[p], e);
       } else {
-        product[static_cast<size_t>(p) * n + stored[p]++] = x / v.focal;
+        product[static_cast<size_t>(p) * m + stored[p]++] = x / v.focal;
       }
       ++seen[p];
     }
@@ -619,18 +637,18 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
     } else if (seen[p] <= tolerance) {
       values[p] = inside_value;
     } else if (tolerance == 0) {
-      const double m = largest[p];
-      const double threshold = m - (1e-12 * std::abs(m) + 1e-300);
+      const double top = largest[p];
+      const double threshold = top - (1e-12 * std::abs(top) + 1e-300);
       double best = kUnseen;
-      const size_t row = static_cast<size_t>(p) * n;
-      for (int vi = 0; vi < n; ++vi) {
-        if (estimate[row + vi] >= threshold) {
-          best = std::max(best, product[row + vi] / views[vi].focal);
+      const size_t row = static_cast<size_t>(p) * m;
+      for (int a = 0; a < m; ++a) {
+        if (estimate[row + a] >= threshold) {
+          best = std::max(best, product[row + a] / views[active[a]].focal);
         }
       }
       values[p] = best;
     } else {
-      double* first = &product[static_cast<size_t>(p) * n];
+      double* first = &product[static_cast<size_t>(p) * m];
       std::nth_element(first, first + tolerance, first + stored[p], std::greater<double>());
       values[p] = first[tolerance];
     }
