@@ -33,7 +33,9 @@ struct View {
   // stands in for the distance to the foreground, a lower bound.
   static constexpr int kRoiMargin = 32;
   int width = 0, height = 0;
-  cv::Rect roi;                                             // empty when the mask has no foreground
+  cv::Rect roi;  // empty when the mask has no foreground
+  // The region's corner and its width and height less one, as doubles (SignedDistanceAt).
+  double roi_x = 0, roi_y = 0, roi_w1 = -1, roi_h1 = -1;
   double box_x0 = 0, box_y0 = 0, box_x1 = -1, box_y1 = -1;  // foreground's pixel-centre box
   // CV_32S, (roi.height + 1) x (roi.width + 1): foreground pixels above and left of each entry.
   cv::Mat fg_sum;
@@ -273,6 +275,10 @@ Result<std::vector<View>> MakeViews(const std::vector<Camera>& cameras,
         const int m = View::kRoiMargin;
         v.roi = cv::Rect(box.x - m, box.y - m, box.width + 2 * m, box.height + 2 * m) &
                 cv::Rect(0, 0, v.width, v.height);
+        v.roi_x = v.roi.x;
+        v.roi_y = v.roi.y;
+        v.roi_w1 = v.roi.width - 1;
+        v.roi_h1 = v.roi.height - 1;
         const cv::Mat fg = masks[c](v.roi) > 0;  // 255 on foreground
         cv::integral(fg / 255, v.fg_sum, CV_32S);
         SignedDistanceOfMask(fg, &v.signed_dist);
@@ -370,8 +376,8 @@ MOCAP_HULL_INLINE double SignedDistanceAt(const View& v, const Eigen::Vector2d& 
   // The common case first: all four pixels in the region of interest, no clamping. The offsets
   // from the region's corner are exact (an integer subtracted from a smaller-or-equal double),
   // so this gives exactly what the general case below gives.
-  const double fx = px.x() - v.roi.x, fy = px.y() - v.roi.y;
-  if (fx >= 0 && fy >= 0 && fx < v.roi.width - 1 && fy < v.roi.height - 1) {
+  const double fx = px.x() - v.roi_x, fy = px.y() - v.roi_y;
+  if (fx >= 0 && fy >= 0 && fx < v.roi_w1 && fy < v.roi_h1) {
     const int cx = static_cast<int>(fx), cy = static_cast<int>(fy);
     const double ax = fx - cx, ay = fy - cy;
     const float* r0 = v.signed_dist.ptr<float>(cy);
@@ -544,6 +550,9 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
   // sphere around the points' box). They certainly see every point, and count as seeing it.
   bool skip[64] = {};
   int num_skipped = 0;
+  // Per view, an upper bound of its value at every point (+infinity where it has none).
+  double upper[64];
+  std::fill(upper, upper + n, std::numeric_limits<double>::infinity());
   if (num_points > 0) {
     std::array<int, 3> box_lo = points[0], box_hi = points[0];
     for (int p = 1; p < num_points; ++p) {
@@ -565,7 +574,10 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
     int num_bounded = 0;
     for (int vi = 0; vi < n; ++vi) {
       bounded[vi] = ViewFieldBounds(views[vi], centre, radius, &lo[vi], &hi[vi]);
-      if (bounded[vi]) lows[num_bounded++] = lo[vi];
+      if (bounded[vi]) {
+        lows[num_bounded++] = lo[vi];
+        upper[vi] = hi[vi];
+      }
     }
     if (num_bounded > tolerance) {
       double floor_value;
@@ -583,11 +595,22 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
       }
     }
   }
-  // The views evaluated, in view order.
+  // The views evaluated: in view order, or for the strict hull by decreasing upper bound, so
+  // that the view that decides a point usually comes first and the views whose bound lies below
+  // the value found there are left out at that point (they can be neither its maximum nor
+  // unseen). The estimate's margin keeps that exact: it lies below the view's exact value.
   int active[64];
   int m = 0;  // their number
   for (int vi = 0; vi < n; ++vi) {
     if (!skip[vi]) active[m++] = vi;
+  }
+  if (tolerance == 0) {
+    for (int a = 1; a < m; ++a) {  // insertion sort: a handful of views, ties in view order
+      const int vi = active[a];
+      int b = a;
+      for (; b > 0 && upper[active[b - 1]] < upper[vi]; --b) active[b] = active[b - 1];
+      active[b] = vi;
+    }
   }
   int seen[kFieldBatch];
   int stored[kFieldBatch];
@@ -611,8 +634,14 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
   for (int a = 0; a < m; ++a) {
     const View& v = views[active[a]];
     const double inv_focal = 1.0 / v.focal;
+    const double bound = upper[active[a]];
     for (int p = 0; p < num_points; ++p) {
       const size_t at = static_cast<size_t>(p) * m + a;
+      if (tolerance == 0 && bound < largest[p] - (1e-12 * std::abs(largest[p]) + 1e-300)) {
+        estimate[at] = kUnseen;  // below the maximum; seen, as its bound says
+        ++seen[p];
+        continue;
+      }
       Eigen::Vector2d px;
       double depth;
       if (!ProjectLatticePoint(v, l, points[p][0], points[p][1], points[p][2], &px, &depth)) {
