@@ -1040,27 +1040,48 @@ std::vector<int64_t> LabelComponents(const HullGrid& grid, std::vector<Run>* run
                                      std::vector<int>* run_component) {
   const int nx = grid.dims[0], ny = grid.dims[1], nz = grid.dims[2];
   const int rows = ny * nz;
-  runs->clear();
-  std::vector<int> row_start(rows + 1, 0);
-  for (int r = 0; r < rows; ++r) {
-    row_start[r] = static_cast<int>(runs->size());
-    const uint8_t* v = grid.state->data() + static_cast<size_t>(r) * nx;
-    int i = 0;
-    while (i < nx) {
-      // Most of the box is empty: skip it eight points at a time.
-      constexpr uint64_t kInsideBits = 0x0101010101010101ull * HullGrid::kInside;
-      for (uint64_t word; i + 8 <= nx; i += 8) {
-        std::memcpy(&word, v + i, 8);
-        if (word & kInsideBits) break;
+  // The runs of each chunk of rows in parallel (most of the box is empty, and scanning it is
+  // most of the work), then joined in row order: the same list as one pass.
+  constexpr int kRowChunk = 1024;
+  const int chunks = (rows + kRowChunk - 1) / kRowChunk;
+  std::vector<std::vector<Run>> chunk_runs(chunks);
+  std::vector<int> row_start(rows + 1, 0);  // first, the runs of each row
+#pragma omp parallel for schedule(dynamic)
+  for (int c = 0; c < chunks; ++c) {
+    std::vector<Run>& out = chunk_runs[c];
+    for (int r = c * kRowChunk; r < std::min(rows, (c + 1) * kRowChunk); ++r) {
+      const uint8_t* v = grid.state->data() + static_cast<size_t>(r) * nx;
+      const size_t before = out.size();
+      int i = 0;
+      while (i < nx) {
+        // Most of the box is empty: skip it eight points at a time.
+        constexpr uint64_t kInsideBits = 0x0101010101010101ull * HullGrid::kInside;
+        for (uint64_t word; i + 8 <= nx; i += 8) {
+          std::memcpy(&word, v + i, 8);
+          if (word & kInsideBits) break;
+        }
+        while (i < nx && !(v[i] & HullGrid::kInside)) ++i;
+        if (i == nx) break;
+        const int i0 = i;
+        while (i < nx && (v[i] & HullGrid::kInside)) ++i;
+        out.push_back({i0, i - 1, r});
       }
-      while (i < nx && !(v[i] & HullGrid::kInside)) ++i;
-      if (i == nx) break;
-      const int i0 = i;
-      while (i < nx && (v[i] & HullGrid::kInside)) ++i;
-      runs->push_back({i0, i - 1, r});
+      row_start[r] = static_cast<int>(out.size() - before);
     }
   }
-  row_start[rows] = static_cast<int>(runs->size());
+  runs->clear();
+  size_t total = 0;
+  for (const std::vector<Run>& c : chunk_runs) total += c.size();
+  runs->reserve(total);
+  for (const std::vector<Run>& c : chunk_runs) runs->insert(runs->end(), c.begin(), c.end());
+  // Counts to first indices.
+  int first = 0;
+  for (int r = 0; r < rows; ++r) {
+    const int count = row_start[r];
+    row_start[r] = first;
+    first += count;
+  }
+  row_start[rows] = first;
   const int n = static_cast<int>(runs->size());
   std::vector<int> parent(n);
   for (int r = 0; r < n; ++r) parent[r] = r;
