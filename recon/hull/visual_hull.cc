@@ -569,14 +569,13 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
             Vec3(box_hi[0] - box_lo[0], box_hi[1] - box_lo[1], box_hi[2] - box_lo[2]).norm() *
             (1 + 1e-9) +
         1e-9 * l.spacing;
-    double lo[64], hi[64], lows[64];
-    bool bounded[64];
+    double lows[64];
     int num_bounded = 0;
     for (int vi = 0; vi < n; ++vi) {
-      bounded[vi] = ViewFieldBounds(views[vi], centre, radius, &lo[vi], &hi[vi]);
-      if (bounded[vi]) {
-        lows[num_bounded++] = lo[vi];
-        upper[vi] = hi[vi];
+      double lo, hi;
+      if (ViewFieldBounds(views[vi], centre, radius, &lo, &hi)) {
+        lows[num_bounded++] = lo;
+        upper[vi] = hi;
       }
     }
     if (num_bounded > tolerance) {
@@ -588,7 +587,7 @@ void FieldBatch(const std::vector<View>& views, const Lattice& l, int tolerance,
         floor_value = lows[tolerance];
       }
       for (int vi = 0; vi < n; ++vi) {
-        if (bounded[vi] && hi[vi] < floor_value) {
+        if (upper[vi] < floor_value) {  // never for a view without bounds (+infinity)
           skip[vi] = true;
           ++num_skipped;
         }
