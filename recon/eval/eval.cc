@@ -18,10 +18,12 @@
 #include "model/body_model.h"
 #include "model/canonical_skeleton.h"
 #include "model/gltf_io.h"
+#include "model/mesh_io.h"
 #include "recon/camera/calibration_io.h"
 #include "recon/export/atomic_file.h"
 #include "recon/export/motion_export.h"
 #include "recon/fit/silhouette_score.h"
+#include "recon/raycast/ray_caster.h"
 
 namespace mocap {
 
@@ -342,6 +344,30 @@ void EvaluateJointAngles(const Track& track, const TruthPoses& poses, EvalReport
   report->joint_angles = std::move(angles);
 }
 
+// The frames of the track that the truth holds, every iou_frame_step-th of them: the frames the
+// posed model is compared on.
+std::vector<const TrackFrame*> ModelFrames(const Track& track, const std::set<int>& truth_indices,
+                                           int step) {
+  std::vector<const TrackFrame*> chosen;
+  int k = 0;
+  for (const TrackFrame& f : track.frames) {
+    if (truth_indices.count(f.index) == 0) continue;
+    if (k++ % step == 0) chosen.push_back(&f);
+  }
+  return chosen;
+}
+
+// body.glb, checked against the track's pose entries.
+Result<BodyModel> ReadResultBody(const fs::path& body_path, const Track& track) {
+  MOCAP_ASSIGN_OR_RETURN(BodyModel body, ReadGltfBody(body_path));
+  if (body.skeleton.num_dofs() != static_cast<int>(track.dof_names.size())) {
+    return InvalidArgument(
+        body_path.string() + ": the skeleton has " + std::to_string(body.skeleton.num_dofs()) +
+        " pose entries, report.json's track.dof_names " + std::to_string(track.dof_names.size()));
+  }
+  return body;
+}
+
 Status EvaluateSilhouettes(const fs::path& result_dir, const fs::path& truth_dir,
                            const Track& track, const std::set<int>& truth_indices,
                            const EvalOptions& options, EvalReport* report) {
@@ -356,20 +382,11 @@ Status EvaluateSilhouettes(const fs::path& result_dir, const fs::path& truth_dir
   if (!Exists(body_path)) return absent("no body.glb in the result");
   if (!Exists(intri) || !Exists(extri)) return absent("no cameras/intri.yml, extri.yml in truth");
   if (!Exists(masks_dir)) return absent("no masks/ in the truth");
-  std::vector<const TrackFrame*> chosen;
-  int k = 0;
-  for (const TrackFrame& f : track.frames) {
-    if (truth_indices.count(f.index) == 0) continue;
-    if (k++ % options.iou_frame_step == 0) chosen.push_back(&f);
-  }
+  const std::vector<const TrackFrame*> chosen =
+      ModelFrames(track, truth_indices, options.iou_frame_step);
   if (chosen.empty()) return absent("no frame of the track is in the truth");
 
-  MOCAP_ASSIGN_OR_RETURN(const BodyModel body, ReadGltfBody(body_path));
-  if (body.skeleton.num_dofs() != static_cast<int>(track.dof_names.size())) {
-    return InvalidArgument(
-        body_path.string() + ": the skeleton has " + std::to_string(body.skeleton.num_dofs()) +
-        " pose entries, report.json's track.dof_names " + std::to_string(track.dof_names.size()));
-  }
+  MOCAP_ASSIGN_OR_RETURN(const BodyModel body, ReadResultBody(body_path, track));
   MOCAP_ASSIGN_OR_RETURN(const std::vector<Camera> cameras, ReadEasyMocapCalibration(intri, extri));
   const int nc = static_cast<int>(cameras.size());
   EvalReport::Silhouettes s;
@@ -403,6 +420,42 @@ Status EvaluateSilhouettes(const fs::path& result_dir, const fs::path& truth_dir
   }
   s.mean_iou_all = nc > 0 ? sum / nc : 0.0;
   report->silhouettes = std::move(s);
+  return Status::Ok();
+}
+
+Status EvaluateSurface(const fs::path& result_dir, const fs::path& truth_dir, const Track& track,
+                       const std::set<int>& truth_indices, const EvalOptions& options,
+                       EvalReport* report) {
+  const fs::path body_path = result_dir / "body.glb";
+  const fs::path meshes_dir = truth_dir / "meshes";
+  auto absent = [&](const std::string& why) {
+    report->notes.push_back("surface is absent: " + why);
+    return Status::Ok();
+  };
+  if (!Exists(body_path)) return absent("no body.glb in the result");
+  if (!Exists(meshes_dir)) return absent("no meshes/ in the truth");
+  std::vector<const TrackFrame*> chosen;
+  for (const TrackFrame* f : ModelFrames(track, truth_indices, options.iou_frame_step)) {
+    if (Exists(meshes_dir / (FrameName(f->index) + ".ply"))) chosen.push_back(f);
+  }
+  if (chosen.empty()) return absent("the truth has no mesh of the frames compared");
+  MOCAP_ASSIGN_OR_RETURN(const BodyModel body, ReadResultBody(body_path, track));
+  SurfaceDistanceAccumulator acc;
+  EvalReport::Surface s;
+  for (const TrackFrame* f : chosen) {
+    const fs::path p = meshes_dir / (FrameName(f->index) + ".ply");
+    MOCAP_ASSIGN_OR_RETURN(const TriMesh truth, ReadMesh(p));
+    const Status added = acc.Add(body.PosedMesh(f->q), truth);
+    if (!added.ok()) return added.WithContext(p.string());
+    s.frames.push_back(f->index);
+  }
+  const SurfaceDistance d = acc.Summary();
+  s.mean_mm = 1000 * d.mean;
+  s.p95_mm = 1000 * d.p95;
+  s.max_mm = 1000 * d.max;
+  s.model_to_truth_mean_mm = 1000 * d.a_to_b_mean;
+  s.truth_to_model_mean_mm = 1000 * d.b_to_a_mean;
+  report->surface = std::move(s);
   return Status::Ok();
 }
 
@@ -553,6 +606,87 @@ Status EvalOptions::Validate() const {
   return Status::Ok();
 }
 
+namespace {
+
+// Per vertex: a third of the area of its triangles.
+Result<std::vector<double>> VertexAreas(const TriMesh& m, const char* which) {
+  if (m.V.rows() == 0 || m.F.rows() == 0) {
+    return InvalidArgument(std::string("surface distance: the ") + which + " mesh is empty");
+  }
+  std::vector<double> w(m.V.rows(), 0.0);
+  for (int f = 0; f < m.F.rows(); ++f) {
+    for (int c = 0; c < 3; ++c) {
+      if (m.F(f, c) < 0 || m.F(f, c) >= m.V.rows()) {
+        return InvalidArgument(std::string("surface distance: the ") + which + " mesh's face " +
+                               std::to_string(f) + " has vertex index " +
+                               std::to_string(m.F(f, c)) + ", expected 0.." +
+                               std::to_string(m.V.rows() - 1));
+      }
+    }
+    const Vec3 a = m.V.row(m.F(f, 0)).transpose(), b = m.V.row(m.F(f, 1)).transpose(),
+               c = m.V.row(m.F(f, 2)).transpose();
+    const double third = (b - a).cross(c - a).norm() / 6.0;
+    for (int k = 0; k < 3; ++k) w[m.F(f, k)] += third;
+  }
+  double total = 0;
+  for (double x : w) total += x;
+  if (!(total > 0) || !std::isfinite(total)) {
+    return InvalidArgument(std::string("surface distance: the ") + which +
+                           " mesh has no area (or a non-finite one)");
+  }
+  for (double& x : w) x /= 2 * total;  // the direction's weights sum to one half
+  return w;
+}
+
+}  // namespace
+
+Status SurfaceDistanceAccumulator::Add(const TriMesh& a, const TriMesh& b) {
+  MOCAP_ASSIGN_OR_RETURN(const std::vector<double> wa, VertexAreas(a, "first"));
+  MOCAP_ASSIGN_OR_RETURN(const std::vector<double> wb, VertexAreas(b, "second"));
+  MOCAP_ASSIGN_OR_RETURN(const std::unique_ptr<RayCaster> ca,
+                         RayCaster::Create(a, MeshMotion::kStatic));
+  MOCAP_ASSIGN_OR_RETURN(const std::unique_ptr<RayCaster> cb,
+                         RayCaster::Create(b, MeshMotion::kStatic));
+  std::vector<std::pair<double, double>> added(wa.size() + wb.size());
+  const int na = static_cast<int>(wa.size()), nb = static_cast<int>(wb.size());
+#pragma omp parallel for schedule(static)
+  for (int i = 0; i < na + nb; ++i) {
+    const double d = i < na ? cb->Closest(a.V.row(i).transpose()).distance
+                            : ca->Closest(b.V.row(i - na).transpose()).distance;
+    added[i] = {d, i < na ? wa[i] : wb[i - na]};
+  }
+  double ab = 0, ba = 0;
+  for (int i = 0; i < na + nb; ++i) (i < na ? ab : ba) += added[i].first * added[i].second;
+  a_to_b_ += 2 * ab;  // each direction's weights sum to one half
+  b_to_a_ += 2 * ba;
+  samples_.insert(samples_.end(), added.begin(), added.end());
+  ++pairs_;
+  return Status::Ok();
+}
+
+SurfaceDistance SurfaceDistanceAccumulator::Summary() const {
+  SurfaceDistance s;
+  s.pairs = pairs_;
+  if (pairs_ == 0) return s;
+  s.a_to_b_mean = a_to_b_ / pairs_;
+  s.b_to_a_mean = b_to_a_ / pairs_;
+  s.mean = 0.5 * (s.a_to_b_mean + s.b_to_a_mean);
+  std::vector<std::pair<double, double>> sorted = samples_;
+  std::sort(sorted.begin(), sorted.end());
+  const double total = pairs_;  // every pair's weights sum to one
+  double below = 0;
+  s.p95 = sorted.back().first;
+  for (const auto& [d, w] : sorted) {
+    below += w;
+    if (below >= 0.95 * total) {
+      s.p95 = d;
+      break;
+    }
+  }
+  s.max = sorted.back().first;
+  return s;
+}
+
 Result<EvalReport> EvaluateResult(const fs::path& result_dir, const fs::path& truth_dir,
                                   const EvalOptions& options) {
   MOCAP_RETURN_IF_ERROR(options.Validate());
@@ -685,6 +819,12 @@ Result<EvalReport> EvaluateResult(const fs::path& result_dir, const fs::path& tr
     } else {
       report.notes.push_back("silhouettes are absent: skipped (iou_frame_step 0)");
     }
+    if (options.iou_frame_step > 0) {
+      MOCAP_RETURN_IF_ERROR(
+          EvaluateSurface(result_dir, report.truth_dir, *track, truth_indices, options, &report));
+    } else {
+      report.notes.push_back("surface is absent: skipped (iou_frame_step 0)");
+    }
   }
   MOCAP_RETURN_IF_ERROR(EvaluateFootSliding(result, track, options, &report));
   return report;
@@ -719,6 +859,15 @@ Status WriteEvalJson(const EvalReport& r, const fs::path& path) {
                    {"min_iou", r.silhouettes->min_iou_all},
                    {"per_camera", per}};
   }
+  Json surface = nullptr;
+  if (r.surface) {
+    surface = {{"frames", r.surface->frames},
+               {"mean_mm", r.surface->mean_mm},
+               {"p95_mm", r.surface->p95_mm},
+               {"max_mm", r.surface->max_mm},
+               {"model_to_truth_mean_mm", r.surface->model_to_truth_mean_mm},
+               {"truth_to_model_mean_mm", r.surface->truth_to_model_mean_mm}};
+  }
   Json sliding = nullptr;
   if (r.foot_sliding) {
     sliding = {{"contacts_from", r.foot_sliding->contacts_from},
@@ -749,6 +898,7 @@ Status WriteEvalJson(const EvalReport& r, const fs::path& path) {
                   {"per_joint", per_joint},
                   {"joint_angles", angles},
                   {"silhouettes", silhouettes},
+                  {"surface", surface},
                   {"foot_sliding", sliding},
                   {"notes", r.notes}};
   return WriteFileAtomically(path, j.dump(1) + "\n");
@@ -780,6 +930,11 @@ std::string FormatEvalReport(const EvalReport& r) {
                                    Fixed(r.silhouettes->min_iou_all, 3) + " (" +
                                    std::to_string(r.silhouettes->frames.size()) + " frames)"
                              : std::string("-"));
+  line("surface", r.surface ? "mean " + Fixed(r.surface->mean_mm, 1) + " mm, p95 " +
+                                  Fixed(r.surface->p95_mm, 1) + " mm, max " +
+                                  Fixed(r.surface->max_mm, 1) + " mm (" +
+                                  std::to_string(r.surface->frames.size()) + " frames)"
+                            : std::string("-"));
   line("foot sliding", r.foot_sliding
                            ? "mean " + Fixed(r.foot_sliding->mean_drift_mm, 1) + " mm, max " +
                                  Fixed(r.foot_sliding->max_drift_mm, 1) + " mm over " +

@@ -30,6 +30,11 @@
 //                     track that the truth holds, rendered into every truth camera and compared
 //                     with the truth masks (pixel-centre IoU, recon/fit/silhouette_score.h):
 //                     mean and min per camera.
+//   surface           body.glb posed by report.json's q on the same frames as the silhouettes,
+//                     against the truth's posed surface (truth/meshes/NNNNNN.ply) where the
+//                     truth has it: the distance of each surface's points to the other surface,
+//                     measured over area (SurfaceDistanceAccumulator below), mean, 95th
+//                     percentile and max of both directions together, and each direction's mean.
 //   foot sliding      over the runs of consecutive result frames in which a foot joint is in
 //                     contact, the horizontal distance (perpendicular to the up axis) of its
 //                     estimated position from where the run began, mean over the frames after
@@ -44,6 +49,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "model/geometry.h"
@@ -52,8 +58,8 @@
 namespace mocap {
 
 struct EvalOptions {
-  // Silhouette IoU on every n-th frame of the track that the truth holds, >= 0, 0 = skip;
-  // default 5 (rendering every frame of a long capture is slow).
+  // Silhouette IoU and surface distance on every n-th frame of the track that the truth holds,
+  // >= 0, 0 = skip; default 5 (rendering every frame of a long capture is slow).
   int iou_frame_step = 5;
   double off_threshold = 0.1;    // a valid frame with a larger MPJPE counts as off (m); 0.1
   double contact_height = 0.04;  // contacts from the estimate: toe height at most this (m); 0.04
@@ -104,6 +110,16 @@ struct EvalReport {
   };
   std::optional<Silhouettes> silhouettes;
 
+  struct Surface {
+    std::vector<int> frames;            // capture frames compared (those with a truth mesh)
+    double mean_mm = 0;                 // both directions, over area
+    double p95_mm = 0;                  // 95th percentile of the same
+    double max_mm = 0;                  // largest distance of any vertex of either surface
+    double model_to_truth_mean_mm = 0;  // the model's surface to the truth's
+    double truth_to_model_mean_mm = 0;  // the truth's surface to the model's
+  };
+  std::optional<Surface> surface;
+
   struct FootSliding {
     std::string contacts_from;        // "report" (track contacts) or "estimate" (heuristic)
     std::vector<std::string> joints;  // the foot joints that had contacts
@@ -115,6 +131,34 @@ struct EvalReport {
   std::optional<FootSliding> foot_sliding;
 
   std::vector<std::string> notes;  // why a metric is absent, what was assumed
+};
+
+// The distance between two surfaces (metres), measured over their areas rather than their
+// vertices, so that a densely tessellated part (a hand's fingers, a face) counts by the surface
+// it covers and not by its number of vertices: each vertex stands for a third of the area of its
+// triangles, and its distance is to the closest point of the other surface. Both directions
+// count alike: per pair of surfaces, each direction's weights sum to one half.
+struct SurfaceDistance {
+  double mean = 0;         // over both directions
+  double p95 = 0;          // the smallest distance that at least 95% of the weight lies within
+  double max = 0;          // the largest distance of any vertex
+  double a_to_b_mean = 0;  // the first surfaces' points to the second's, over area
+  double b_to_a_mean = 0;  // and back
+  int pairs = 0;           // pairs of surfaces accumulated
+};
+
+// Pools the distances of several pairs of surfaces (frames), each pair with the same weight.
+class SurfaceDistanceAccumulator {
+ public:
+  // Adds one pair. Fails, adding nothing, for an empty mesh, a face index out of range, or a
+  // surface of zero area.
+  Status Add(const TriMesh& a, const TriMesh& b);
+  SurfaceDistance Summary() const;  // all zero when nothing was added
+
+ private:
+  std::vector<std::pair<double, double>> samples_;  // (distance, weight)
+  double a_to_b_ = 0, b_to_a_ = 0;                  // weighted sums of each direction
+  int pairs_ = 0;
 };
 
 // Compares the result folder with the truth (`truth_dir`: a capture's truth/ folder or the

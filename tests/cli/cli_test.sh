@@ -42,7 +42,7 @@ check "convert-calib names the missing file" grep -q "nothing.toml" "$scratch/co
 
 # fit: a small capture of 6 frames in 4 views, two fit frames; the outputs are written.
 "$mocap" synth --out "$scratch/fitcap" --frames 6 --cameras 4 --resolution 320 --focal 134 \
-  --no-truth-meshes > "$scratch/fitcap.out" 2>&1
+  > "$scratch/fitcap.out" 2>&1
 check "synth for fit exits 0" test $? -eq 0
 "$mocap" fit "$scratch/fitcap" --out "$scratch/fit" --fit-frames 2 --candidate-frames 6 \
   > "$scratch/fit.out" 2>&1
@@ -91,6 +91,8 @@ fi
 check "eval exits 0" test $? -eq 0
 check "eval prints MPJPE" grep -q "MPJPE" "$scratch/eval.out"
 check "eval writes eval.json" test -s "$scratch/run/eval.json"
+check "eval measures the body's surface against the truth's" \
+  python3 -c "import json,sys; s=json.load(open(sys.argv[1]))['surface']; sys.exit(0 if 0 < s['mean_mm'] < 50 and s['mean_mm'] <= s['p95_mm'] <= s['max_mm'] else 1)" "$scratch/run/eval.json"
 "$mocap" run "$scratch/fitcap" --out "$scratch/run" --fit-frames 2 --resume > "$scratch/run2.out" 2>&1
 check "run --resume exits 0" test $? -eq 0
 check "run --resume reuses the fit" test "$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['stages_resumed'])" "$scratch/run/report.json")" = "['fit']"

@@ -55,7 +55,7 @@ class Eval : public ::testing::Test {
     o.rig.num_cameras = 4;
     o.rig.width = o.rig.height = 160;
     o.rig.focal_length_px = 430.0 * 160 / 1024;  // the default field of view
-    o.write_truth_meshes = false;
+    o.write_truth_meshes = true;                 // for the surface distance
     auto summary = WriteSyntheticCapture(o);
     ASSERT_TRUE(summary.ok()) << summary.status().ToString();
     // The subject of a template capture: the template of the default shape.
@@ -172,6 +172,12 @@ TEST_F(Eval, TheTruthItselfScoresZero) {
   EXPECT_EQ(r->silhouettes->frames.size(), static_cast<size_t>(kFrames));
   EXPECT_EQ(r->silhouettes->cameras.size(), 4u);
   EXPECT_GT(r->silhouettes->min_iou_all, 0.97);
+  // The same posed surface on both sides, stored in float (body.glb) and in the truth's PLY:
+  // every distance is rounding, far below a hundredth of a millimetre.
+  ASSERT_TRUE(r->surface.has_value());
+  EXPECT_EQ(r->surface->frames.size(), static_cast<size_t>(kFrames));
+  EXPECT_LT(r->surface->max_mm, 0.01);
+  EXPECT_LT(r->surface->mean_mm, 0.01);
 }
 
 TEST_F(Eval, AConstantOffsetOnOneJointIsRemovedByTheOffsetMetric) {
@@ -315,10 +321,107 @@ TEST_F(Eval, SilhouettesDropWhenThePoseIsOff) {
   for (size_t c = 0; c < r->silhouettes->cameras.size(); ++c) {
     EXPECT_LE(r->silhouettes->min_iou[c], r->silhouettes->mean_iou[c]);
   }
+  // The surface 15 cm off sideways: no point of either surface is farther than 15 cm from the
+  // other, and most of the front and back lie well within it.
+  ASSERT_TRUE(r->surface.has_value());
+  EXPECT_EQ(r->surface->frames, (std::vector<int>{0, 2, 4}));
+  EXPECT_GT(r->surface->mean_mm, 20.0);
+  EXPECT_LE(r->surface->max_mm, 150.0 + 1e-3);  // body.glb holds floats
+  EXPECT_LE(r->surface->mean_mm, r->surface->p95_mm);
+  EXPECT_LE(r->surface->p95_mm, r->surface->max_mm);
   o.iou_frame_step = 0;
   auto skipped = EvaluateResult(dir, capture(), o);
   ASSERT_TRUE(skipped.ok());
   EXPECT_FALSE(skipped->silhouettes.has_value());
+  EXPECT_FALSE(skipped->surface.has_value());
+}
+
+// A square [0, 1] x [0, 1] in the plane z = 0, as n x n cells of two triangles over x in
+// [x0, x1] (the rest of the square in other pieces): the cells' corners on a regular grid.
+TriMesh GridPatch(double x0, double x1, int nx, int ny, double slope) {
+  TriMesh m;
+  m.V.resize((nx + 1) * (ny + 1), 3);
+  for (int j = 0; j <= ny; ++j) {
+    for (int i = 0; i <= nx; ++i) {
+      const double x = x0 + (x1 - x0) * i / nx, y = static_cast<double>(j) / ny;
+      m.V.row(j * (nx + 1) + i) << x, y, slope * x;
+    }
+  }
+  m.F.resize(2 * nx * ny, 3);
+  int f = 0;
+  for (int j = 0; j < ny; ++j) {
+    for (int i = 0; i < nx; ++i) {
+      const int a = j * (nx + 1) + i, b = a + 1, c = a + nx + 1, d = c + 1;
+      m.F.row(f++) << a, b, d;
+      m.F.row(f++) << a, d, c;
+    }
+  }
+  return m;
+}
+
+TriMesh Join(const TriMesh& a, const TriMesh& b) {
+  TriMesh m;
+  m.V.resize(a.V.rows() + b.V.rows(), 3);
+  m.V << a.V, b.V;
+  m.F.resize(a.F.rows() + b.F.rows(), 3);
+  m.F << a.F, (b.F.array() + static_cast<int>(a.V.rows())).matrix();
+  return m;
+}
+
+// The flat unit square against a ramp z = s x over it: the flat square's points lie x s /
+// sqrt(1 + s^2) from the ramp, the ramp's x s from the square, so over area the means are
+// s / (2 sqrt(1 + s^2)) and s / 2, and the largest distance is s (the ramp's high edge). The
+// flat square is tessellated 40 times more densely on its left half, where the distances are
+// small: counted per vertex, its mean would be about half the true one. A distance linear over
+// each triangle is integrated exactly by a third of each triangle's area at its corners, so the
+// means match to rounding.
+TEST(SurfaceDistance, IsMeasuredOverAreaNotVertices) {
+  const double s = 0.1;
+  const TriMesh flat = Join(GridPatch(0.0, 0.5, 40, 40, 0), GridPatch(0.5, 1.0, 1, 1, 0));
+  const TriMesh ramp = GridPatch(0.0, 1.0, 10, 10, s);
+  SurfaceDistanceAccumulator acc;
+  ASSERT_TRUE(acc.Add(flat, ramp).ok());
+  const SurfaceDistance d = acc.Summary();
+  EXPECT_EQ(d.pairs, 1);
+  EXPECT_NEAR(d.a_to_b_mean, s / (2 * std::sqrt(1 + s * s)), 1e-9);
+  EXPECT_NEAR(d.b_to_a_mean, s / 2, 1e-9);
+  EXPECT_NEAR(d.mean, 0.5 * (d.a_to_b_mean + d.b_to_a_mean), 1e-12);
+  EXPECT_NEAR(d.max, s, 1e-9);
+  // The 95th percentile of the pooled distances: with both directions nearly uniform on
+  // [0, s] (the flat side's on [0, s / sqrt(1 + s^2)]), about 0.95 s; the ramp's grid of 11
+  // columns samples it in steps of s / 10.
+  EXPECT_GT(d.p95, 0.85 * s);
+  EXPECT_LE(d.p95, s + 1e-9);
+}
+
+TEST(SurfaceDistance, PoolsPairsWithEqualWeight) {
+  const TriMesh floor = GridPatch(0.0, 1.0, 4, 4, 0);
+  TriMesh near = floor, far = floor;
+  near.V.col(2).array() += 0.01;
+  far.V.col(2).array() += 0.03;
+  SurfaceDistanceAccumulator acc;
+  ASSERT_TRUE(acc.Add(floor, near).ok());
+  ASSERT_TRUE(acc.Add(far, floor).ok());
+  const SurfaceDistance d = acc.Summary();
+  EXPECT_EQ(d.pairs, 2);
+  EXPECT_NEAR(d.mean, 0.02, 1e-9);
+  EXPECT_NEAR(d.a_to_b_mean, 0.02, 1e-9);
+  EXPECT_NEAR(d.p95, 0.03, 1e-9);
+  EXPECT_NEAR(d.max, 0.03, 1e-9);
+  EXPECT_EQ(SurfaceDistanceAccumulator().Summary().pairs, 0);
+}
+
+TEST(SurfaceDistance, BadMeshesAreErrorsAndAddNothing) {
+  const TriMesh good = GridPatch(0.0, 1.0, 2, 2, 0);
+  SurfaceDistanceAccumulator acc;
+  testing::ExpectError(acc.Add(TriMesh(), good), {"first", "empty"}, "empty mesh");
+  TriMesh broken = good;
+  broken.F(1, 2) = 99;
+  testing::ExpectError(acc.Add(good, broken), {"second", "face 1", "99"}, "bad index");
+  TriMesh flat = good;
+  flat.V.col(0).setZero();  // every triangle degenerate
+  testing::ExpectError(acc.Add(flat, good), {"first", "no area"}, "no area");
+  EXPECT_EQ(acc.Summary().pairs, 0);
 }
 
 TEST_F(Eval, FootSlidingFromTheReportedContacts) {
@@ -411,7 +514,8 @@ TEST_F(Eval, WritesEvalJsonAndATable) {
   EXPECT_TRUE(j["accel_error_mm_per_frame2"].is_number());
   EXPECT_FALSE(j["notes"].empty());
   const std::string table = FormatEvalReport(*r);
-  for (const char* part : {"MPJPE", "PA-MPJPE", "left_wrist", "silhouette IoU", "note:"}) {
+  for (const char* part :
+       {"MPJPE", "PA-MPJPE", "left_wrist", "silhouette IoU", "surface", "note:"}) {
     EXPECT_NE(table.find(part), std::string::npos) << part << "\n" << table;
   }
 }

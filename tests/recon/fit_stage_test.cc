@@ -20,8 +20,8 @@
 #include "model/mesh_io.h"
 #include "recon/camera/calibration_io.h"
 #include "recon/capture/capture.h"
+#include "recon/eval/eval.h"
 #include "recon/raycast/mesh_raster.h"
-#include "recon/raycast/ray_caster.h"
 #include "recon/silhouette/silhouette.h"
 #include "recon/synth/synth_capture.h"
 #include "tests/support/test_data.h"
@@ -54,24 +54,14 @@ struct Accuracy {
   double worst_segment = 0;      // relative length error of the worst segment
   std::string worst_segment_name;
   std::map<std::string, double> segment_error;  // "a-b" -> relative length error
-  double surface_mean = 0, surface_p95 = 0;     // m, both directions pooled
+  // m, both directions pooled, over area (SurfaceDistanceAccumulator)
+  double surface_mean = 0, surface_p95 = 0;
   // The posed model through the true cameras (truth/cameras) against the truth masks, and
   // through the capture's own calibration (which the synthetic capture writes with an error of
   // about 0.1 degrees and 3 mm, as a real calibration has), against the same masks.
   double min_view_iou = 1, mean_view_iou = 0;
   double min_view_iou_calibrated = 1, mean_view_iou_calibrated = 0;
 };
-
-// Two-sided distances between two surfaces (m): every vertex of each to the other's closest point.
-std::vector<double> SurfaceDistances(const TriMesh& a, const TriMesh& b) {
-  std::vector<double> d;
-  auto ca = RayCaster::Create(a);
-  auto cb = RayCaster::Create(b);
-  if (!ca.ok() || !cb.ok()) return d;
-  for (int i = 0; i < a.V.rows(); ++i) d.push_back((*cb)->Closest(a.V.row(i).transpose()).distance);
-  for (int i = 0; i < b.V.rows(); ++i) d.push_back((*ca)->Closest(b.V.row(i).transpose()).distance);
-  return d;
-}
 
 Accuracy Evaluate(const fs::path& capture_dir, const FitStageReport& report) {
   Accuracy acc;
@@ -97,7 +87,7 @@ Accuracy Evaluate(const fs::path& capture_dir, const FitStageReport& report) {
   const Skeleton& sk = report.body.skeleton;
   double joint_sum = 0;
   int joint_count = 0;
-  std::vector<double> surface;
+  SurfaceDistanceAccumulator surface;
   double iou_sum = 0;
   int iou_count = 0;
   std::vector<Points3> differences;
@@ -116,8 +106,8 @@ Accuracy Evaluate(const fs::path& capture_dir, const FitStageReport& report) {
     auto truth_mesh = ReadMesh(capture_dir / "truth" / "meshes" / (std::string(name) + ".ply"));
     EXPECT_TRUE(truth_mesh.ok()) << truth_mesh.status().ToString();
     if (truth_mesh.ok()) {
-      const std::vector<double> d = SurfaceDistances(posed, *truth_mesh);
-      surface.insert(surface.end(), d.begin(), d.end());
+      const Status added = surface.Add(posed, *truth_mesh);
+      EXPECT_TRUE(added.ok()) << added.ToString();
     }
     if (cameras.ok()) {
       for (const Camera& cam : *cameras) {
@@ -152,13 +142,9 @@ Accuracy Evaluate(const fs::path& capture_dir, const FitStageReport& report) {
   }
   acc.mean_view_iou = iou_sum / std::max(1, iou_count);
   acc.mean_view_iou_calibrated = iou_calibrated_sum / std::max(1, iou_count);
-  if (!surface.empty()) {
-    double s = 0;
-    for (double d : surface) s += d;
-    acc.surface_mean = s / surface.size();
-    std::sort(surface.begin(), surface.end());
-    acc.surface_p95 = surface[static_cast<size_t>(0.95 * (surface.size() - 1))];
-  }
+  const SurfaceDistance distance = surface.Summary();
+  acc.surface_mean = distance.mean;
+  acc.surface_p95 = distance.p95;
   // Segment lengths: the fitted skeleton's rest against the truth's first frame (rigid).
   const int first = truth["frames"][0]["index"].get<int>();
   for (const auto& [a, b] : Segments()) {
@@ -218,8 +204,8 @@ TEST(FitStageTest, PersonalisesAFarFromDefaultTemplateSubject) {
   const Accuracy acc = Evaluate(so.out_dir, *report);
   // The requirements met today: mean joint-centre error at the fitted frames <= 25 mm (measured
   // 14.7 mm), the personalised surface against the truth surface in the same pose, both
-  // directions, mean <= 8 mm and 95th percentile <= 20 mm (measured 5.0 and 14.8 mm), and the
-  // leg segments within 3% of the truth (measured 2.8% and 1.1%).
+  // directions over area, mean <= 8 mm and 95th percentile <= 20 mm (measured 5.0 and 14.6 mm), and
+  // the leg segments within 3% of the truth (measured 2.8% and 1.1%).
   EXPECT_LE(acc.joint_mean, 0.025);
   EXPECT_LE(acc.surface_mean, 0.008);
   EXPECT_LE(acc.surface_p95, 0.020);
@@ -269,12 +255,18 @@ TEST(FitStageTest, MakeHumanSubject) {
   const Accuracy acc = Evaluate(so.out_dir, *report);
   std::printf("after removing each joint's mean offset: %.1f mm\n", 1000 * acc.joint_offset_free);
   // Not met yet, so printed rather than asserted: the raw joint error <= 25 mm (measured 27.9
-  // mm: the two rigs place their joints differently, and the elbows land low: a walk's nearly
-  // straight arms hardly show where they bend) and the surface, mean <= 8 mm and p95 <= 20 mm
-  // (measured 9.8 and 31.1 mm: the template has no fingers or ears). Asserted: once each joint's
-  // mean offset over the fitted frames is removed, the joints move with the truth's within the
-  // 25 mm requirement (measured 9.5 mm), which guards the pose fit itself.
+  // mm: the two rigs place their joints differently: the fitted hips and knees sit 26-40 mm
+  // above MakeHuman's, its elbows 30-40 mm below, and a walk's nearly straight arms hardly show
+  // where they bend) and the surface's 95th percentile <= 20 mm (measured 21.5 mm over area: the
+  // template has no fingers or ears, and the tail is spread over the trunk and shoulders).
+  // Asserted: once each joint's mean offset over the fitted frames is removed, the joints move
+  // with the truth's within the 25 mm requirement (measured 9.5 mm), which guards the pose fit
+  // itself; and the surface's mean <= 8 mm (measured 7.5 mm). Over area, not per vertex: this
+  // mesh has 26% of its vertices nearest the wrists (the hands and fingers), which hold 5.6% of
+  // its area, and 25% on the head (6.7%); per vertex the same surfaces measured 9.8 mm mean and
+  // 31.1 mm p95.
   EXPECT_LE(acc.joint_offset_free, 0.025);
+  EXPECT_LE(acc.surface_mean, 0.008);
 }
 
 // The MakeHuman body in CMU clip 131_01 from source frame 520, as the accuracy benchmark renders

@@ -25,7 +25,7 @@ void AddEvalCommand(CLI::App& app, Context& context) {
   cmd->add_option("--truth", *truth, "the synthetic capture, or its truth/ folder")->required();
   cmd->add_option("--out", *out, "eval.json to write; default RESULT/eval.json");
   cmd->add_option("--iou-step", opts->iou_frame_step,
-                  "silhouette IoU on every N-th tracked frame; 0: no silhouettes")
+                  "silhouette IoU and surface distance on every N-th tracked frame; 0: neither")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   cmd->add_option("--off-threshold", opts->off_threshold,
