@@ -205,6 +205,57 @@ TEST_F(PoseInitTest, FindsThePoseFromRandomPlacementsAndHeadings) {
   EXPECT_GE(CountConverged(*body_, *poses_, *cameras_, 20, 0.025, 11, "8 views"), 19);
 }
 
+// The requirement is for subjects that are not the template: the far-from-default template of the
+// accuracy benchmark and fit_stage_test (short, with heavy thighs and chest, short upper arms and
+// long shanks), at 20 random placements and headings, searched as the fit searches its frames:
+// on the template at the stature the hull shows (fit_stage.cc). The joints are compared with
+// the subject's own; its proportions alone put a found pose's joints some 10-20 mm from them.
+TEST_F(PoseInitTest, FindsAnotherSubjectFromRandomPlacementsAndHeadings) {
+  ShapeParams far;
+  far.stature = 1.62;
+  far.thigh_girth = 1.2;
+  far.chest_girth = 1.15;
+  far.upper_arm_length = 0.92;
+  far.shank_length = 1.07;
+  auto subject = MakeTemplateBody(far);
+  ASSERT_TRUE(subject.ok()) << subject.status().ToString();
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> place(-0.5, 0.5), turn(-kPi, kPi);
+  std::uniform_int_distribution<int> pick(0, static_cast<int>(poses_->size()) - 1);
+  const int trials = 20;
+  int converged = 0;
+  double total_error = 0;
+  for (int t = 0; t < trials; ++t) {
+    Eigen::VectorXd truth = (*poses_)[pick(rng)];
+    truth[0] = place(rng);
+    truth[1] = place(rng);
+    truth[3] = turn(rng);
+    truth[2] = 0;
+    truth[2] = -subject->PosedVertices(truth).col(2).minCoeff();  // standing on the floor
+    const Frame frame = MakeFrame(truth, *cameras_, &*subject);
+    ASSERT_NE(frame.caster, nullptr);
+    ASSERT_NE(frame.target, nullptr);
+    ShapeParams estimated;
+    estimated.stature = frame.hull.mesh.V.col(2).maxCoeff();  // the floor is z = 0
+    auto searched = MakeTemplateBody(estimated);
+    ASSERT_TRUE(searched.ok()) << searched.status().ToString();
+    auto found = InitialisePose(*searched, frame.Data());
+    ASSERT_TRUE(found.ok()) << found.status().ToString();
+    const Points3 a = ForwardKinematics(searched->skeleton, found->q).JointPositions();
+    const Points3 b = ForwardKinematics(subject->skeleton, truth).JointPositions();
+    const double error = (a - b).rowwise().norm().mean();
+    total_error += error;
+    std::printf(
+        "far subject trial %d: stature %.3f m (truth %.2f), joint error %.1f mm, IoU mean %.3f, "
+        "%.2f s\n",
+        t, estimated.stature, far.stature, 1000 * error, found->score.mean_iou, found->seconds);
+    if (error < 0.025) ++converged;
+  }
+  std::printf("far subject: converged %d of %d, mean error %.1f mm\n", converged, trials,
+              1000 * total_error / trials);
+  EXPECT_GE(converged, 19);
+}
+
 TEST_F(PoseInitTest, ScreenedFinalistsFindThePoseWithFewerFullRefinements) {
   // Tracking's key frames: no limb search, and only the finalists and mirror images that score
   // nearly as well as the best after a brief refinement refined fully, each pose once. They must
