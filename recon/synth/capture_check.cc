@@ -58,6 +58,33 @@ Result<CaptureCheck> CheckSyntheticCapture(const fs::path& dir, const CaptureChe
   if (!joints.contains("frames") || !joints["frames"].is_array()) {
     return InvalidArgument(joints_path.string() + ": no 'frames' array");
   }
+  // The frames with a truth surface (truth/subject.json's truth_mesh_step; every frame when the
+  // file or the entry is absent, as in captures written before it).
+  int mesh_step = 1;
+  {
+    const fs::path subject_path = dir / "truth" / "subject.json";
+    std::ifstream sf(subject_path);
+    if (sf) {
+      nlohmann::json subject;
+      try {
+        sf >> subject;
+      } catch (const std::exception& e) {
+        return InvalidArgument(subject_path.string() + ": not valid JSON: " + e.what());
+      }
+      const auto step = subject.find("truth_mesh_step");
+      if (step != subject.end()) {
+        if (!step->is_number_integer() || step->get<int>() < 0) {
+          return InvalidArgument(subject_path.string() + ": truth_mesh_step: " + step->dump() +
+                                 ", expected an integer >= 0");
+        }
+        mesh_step = step->get<int>();
+      }
+    }
+  }
+  if (mesh_step == 0) {
+    return NotFound((dir / "truth" / "meshes").string() +
+                    ": the capture was written without truth meshes, which the check needs");
+  }
   int frames = static_cast<int>(joints["frames"].size());
   if (opts.max_frames > 0) frames = std::min(frames, opts.max_frames);
   out.num_frames = frames;
@@ -71,6 +98,7 @@ Result<CaptureCheck> CheckSyntheticCapture(const fs::path& dir, const CaptureChe
   for (int f = 0; f < frames; ++f) {
     const nlohmann::json& fr = joints["frames"][f];
     const int index = fr.value("index", f);
+    if (index % mesh_step != 0) continue;  // no truth surface of this frame
     const fs::path mesh_path = dir / "truth" / "meshes" / (FrameName(index) + ".ply");
     MOCAP_ASSIGN_OR_RETURN(const TriMesh mesh, ReadMesh(mesh_path));
     std::vector<Vec3> joint_points;

@@ -41,7 +41,9 @@ struct CaptureCheck {
 };
 
 // Reads DIR/intri.yml + extri.yml, DIR/truth/cameras/, truth/meshes/, truth/masks/ and
-// truth/joints.json.
+// truth/joints.json; checks the frames that have a truth surface (truth/subject.json's
+// truth_mesh_step, when the capture was written with one). A capture without truth meshes is
+// an error.
 Result<CaptureCheck> CheckSyntheticCapture(const std::filesystem::path& dir,
                                            const CaptureCheckOptions& options = {});
 

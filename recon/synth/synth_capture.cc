@@ -310,6 +310,10 @@ Status SynthOptions::Validate() const {
     return InvalidArgument("synth: give the motion as a BVH file or as poses, not both");
   }
   if (first_frame < 0) return InvalidArgument("synth: first_frame must be >= 0");
+  if (truth_mesh_step < 1) {
+    return InvalidArgument("synth: truth_mesh_step " + std::to_string(truth_mesh_step) +
+                           " must be >= 1");
+  }
   if (num_frames < 0) return InvalidArgument("synth: num_frames must be >= 0");
   if (!(fps > 0 && fps <= 1000)) return InvalidArgument("synth: fps must be in (0, 1000]");
   MOCAP_RETURN_IF_ERROR(rig.Validate().WithContext("synth"));
@@ -436,7 +440,7 @@ Result<SynthSummary> WriteSyntheticCapture(const SynthOptions& o, const Progress
     for (const std::string& e : errors) {
       if (!e.empty()) return Internal(e);
     }
-    if (o.write_truth_meshes) {
+    if (o.write_truth_meshes && f % o.truth_mesh_step == 0) {
       MOCAP_RETURN_IF_ERROR(
           WriteMesh(TriMesh{V, subject.body.rest_mesh.F}, truth / "meshes" / (name + ".ply")));
     }
@@ -472,6 +476,8 @@ Result<SynthSummary> WriteSyntheticCapture(const SynthOptions& o, const Progress
                          {"speckle", o.mask_noise.speckle},
                          {"holes", o.mask_noise.holes}}},
                        {"corrupt_one_mask", o.corrupt_one_mask},
+                       // Frames with a truth/meshes/ surface: index % step == 0; 0: none.
+                       {"truth_mesh_step", o.write_truth_meshes ? o.truth_mesh_step : 0},
                        {"calibration_error",
                         {{"rotation_deg", o.calibration_rotation_error},
                          {"translation_m", o.calibration_translation_error}}},

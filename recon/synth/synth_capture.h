@@ -7,7 +7,7 @@
 //   OUT/capture.json                     fps, up axis, floor plane, frame range, notes
 //   OUT/truth/joints.json                canonical joints per frame (mocap.joints/1)
 //   OUT/truth/poses.json                 the subject skeleton's pose vectors per frame
-//   OUT/truth/meshes/NNNNNN.ply          posed truth surfaces
+//   OUT/truth/meshes/NNNNNN.ply          posed truth surfaces (every truth_mesh_step-th frame)
 //   OUT/truth/masks/<cam>/NNNNNN.png     exact masks
 //   OUT/truth/cameras/intri.yml, extri.yml  the true calibration
 //   OUT/truth/subject.json               what was rendered, with its parameters
@@ -69,7 +69,10 @@ struct SynthOptions {
   int jpeg_quality = 95;             // JPEG quality 1..100, default 95
   bool write_masks = true;           // write masks/ (the capture's own silhouettes), default on
   bool write_truth_meshes = true;    // write truth/meshes/, default on
-  uint32_t seed = 1;                 // seed of every random choice, default 1
+  // With write_truth_meshes: the posed truth surface of every n-th frame only (capture frames
+  // 0, n, 2n, ...), >= 1, default 1 (every frame); a long capture's surfaces take much room.
+  int truth_mesh_step = 1;
+  uint32_t seed = 1;  // seed of every random choice, default 1
 
   // A "realistic" preset: noise, lighting drift, soft shadows, mask noise, calibration error.
   void EnableRealism();

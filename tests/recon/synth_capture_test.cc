@@ -120,6 +120,42 @@ TEST(SynthCapture, CheckCatchesAWrongCameraConvention) {
   EXPECT_FALSE(check->problems.empty());
 }
 
+// Truth surfaces of every n-th frame only: written for frames 0, n, 2n, ..., recorded in
+// subject.json, and the check looks at those frames; without meshes it cannot check at all.
+TEST(SynthCapture, TruthMeshesOfEveryNthFrame) {
+  const fs::path out = testing::ScratchDir("synth_mesh_step");
+  SynthOptions o = SmallCapture(out);
+  o.num_frames = 5;
+  o.truth_mesh_step = 2;
+  ASSERT_TRUE(WriteSyntheticCapture(o).ok());
+  for (int f = 0; f < 5; ++f) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "truth/meshes/%06d.ply", f);
+    EXPECT_EQ(fs::exists(out / name), f % 2 == 0) << name;
+  }
+  EXPECT_EQ(ReadJson(out / "truth/subject.json")["truth_mesh_step"], 2);
+  auto check = CheckSyntheticCapture(out);
+  ASSERT_TRUE(check.ok()) << check.status().ToString();
+  EXPECT_TRUE(check->passed);
+
+  const fs::path none = testing::ScratchDir("synth_no_meshes");
+  o = SmallCapture(none);
+  o.write_truth_meshes = false;
+  ASSERT_TRUE(WriteSyntheticCapture(o).ok());
+  EXPECT_FALSE(fs::exists(none / "truth/meshes"));
+  EXPECT_EQ(ReadJson(none / "truth/subject.json")["truth_mesh_step"], 0);
+  auto unchecked = CheckSyntheticCapture(none);
+  ASSERT_FALSE(unchecked.ok());
+  EXPECT_NE(unchecked.status().message().find("without truth meshes"), std::string::npos)
+      << unchecked.status().ToString();
+
+  o = SmallCapture(testing::ScratchDir("synth_bad_mesh_step"));
+  o.truth_mesh_step = 0;
+  auto bad = WriteSyntheticCapture(o);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("truth_mesh_step"), std::string::npos);
+}
+
 TEST(SynthCapture, RealismDegradesWhatItShouldAndKeepsTheTruthExact) {
   const fs::path out = testing::ScratchDir("synth_realism");
   SynthOptions o = SmallCapture(out);

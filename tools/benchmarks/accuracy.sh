@@ -4,7 +4,8 @@
 # body, with and without a shape target; the template with a shape far from its defaults),
 # 8 views of 1024x1024 with the realistic options, plus four views and one corrupted mask in every
 # frame. The tests (tests/recon/track_stage_test.cc) assert the bounds on short clips; this
-# reports the full ones.
+# reports the full ones. The truth surface of every 5th frame is rendered too, so that eval
+# measures the personalised body, posed as tracked, against it (the surf and p95 columns, mm).
 #
 # Usage: tools/benchmarks/accuracy.sh [OUT]       (default OUT: ${TMPDIR:-/tmp}/mocap_accuracy)
 #   MOCAP=build/bin/mocap  MOCAP_SHARED_DATA=../shared/data  CLIPS="12_03 02_02 131_01"
@@ -58,11 +59,11 @@ subject_args() {
 render() {
   local name="$1"; shift
   local dir="$out/$name/capture"
-  if [[ ! -f "$dir/truth/joints.json" ]]; then
+  if [[ ! -f "$dir/truth/joints.json" || ! -d "$dir/truth/meshes" ]]; then
     rm -rf "$dir"
     mkdir -p "$out/$name"
     echo "== $name: rendering" >&2
-    "$mocap" synth --out "$dir" --realistic --frames "$frames" --no-truth-meshes \
+    "$mocap" synth --out "$dir" --realistic --frames "$frames" --truth-mesh-step 5 \
       --centre-path --radius 5 --focal 700 "$@" \
       > "$out/$name/synth.log" 2>&1 || { cat "$out/$name/synth.log" >&2; exit 1; }
   fi
@@ -117,7 +118,8 @@ import json, sys
 out, cases = sys.argv[1], sys.argv[2:]
 rows = []
 print(f"{'case':38s} {'frames':>6s} {'MPJPE':>6s} {'off-free':>8s} {'PA':>6s} {'worst':>6s} "
-      f"{'valid':>6s} {'off>100':>7s} {'slide':>6s} {'contacts':>8s} {'fps':>5s}")
+      f"{'valid':>6s} {'off>100':>7s} {'slide':>6s} {'contacts':>8s} {'surf':>5s} {'p95':>5s} "
+      f"{'fps':>5s}")
 for name in cases:
     e = json.load(open(f"{out}/{name}/result/eval.json"))
     report = json.load(open(f"{out}/{name}/result/report.json"))
@@ -137,13 +139,16 @@ for name in cases:
         "run_seconds": t1 - t0,
         "frames_per_s": fr["compared"] / (t1 - t0),
         "key_frames": report["track"]["key_frames"],
+        "surface_mean_mm": e["surface"]["mean_mm"] if e.get("surface") else None,
+        "surface_p95_mm": e["surface"]["p95_mm"] if e.get("surface") else None,
     }
     rows.append(row)
     fmt = lambda v, w, p=1: f"{v:{w}.{p}f}" if v is not None else f"{'-':>{w}s}"
     print(f"{name:38s} {row['frames']:6d} {fmt(row['mpjpe_mm'], 6)} {fmt(row['offset_free_mm'], 8)} "
           f"{fmt(row['pa_mpjpe_mm'], 6)} {fmt(row['worst_frame_mm'], 6)} "
           f"{100 * row['valid_share']:5.1f}% {row['valid_off_100mm']:7d} "
-          f"{fmt(row['foot_slide_max_mm'], 6)} {row['contact_frames']:8d} {row['frames_per_s']:5.1f}")
+          f"{fmt(row['foot_slide_max_mm'], 6)} {row['contact_frames']:8d} "
+          f"{fmt(row['surface_mean_mm'], 5)} {fmt(row['surface_p95_mm'], 5)} {row['frames_per_s']:5.1f}")
 json.dump({"format": "mocap.accuracy/1", "cases": rows}, open(f"{out}/summary.json", "w"), indent=1)
 print(f"wrote {out}/summary.json")
 EOF

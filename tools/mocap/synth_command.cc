@@ -109,6 +109,10 @@ void AddSynthFlags(CLI::App* cmd, SynthFlags* f) {
       ->capture_default_str();
   cmd->add_flag("--no-masks", f->no_masks, "do not write masks/ (leave silhouettes to mocap)");
   cmd->add_flag("--no-truth-meshes", f->no_truth_meshes, "do not write truth/meshes/");
+  cmd->add_option("--truth-mesh-step", o.truth_mesh_step,
+                  "write truth/meshes/ of every N-th frame only (frames 0, N, 2N, ...)")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   cmd->add_option("--seed", o.seed, "random seed")->capture_default_str();
 }
 
