@@ -321,13 +321,34 @@ std::vector<Eigen::VectorXd> SwingGrid(const Skeleton& sk, const LimbDofs& limb,
   return trials;
 }
 
+// A limb's grid pose in another place (kAlternativeApart in either swing dof) than the pose
+// the search keeps, scoring within kNearTie of it, is a near tie: the unrefined grid, in steps
+// of 20-30 degrees, leaves either pose well off its optimum and cannot tell the two places
+// apart. SearchLimbs refines up to kMaxTies ties (of places apart from each other) as well, and
+// takes one only if its refined cost is below the kept pose's by more than kTieWin:
+// silhouettes alone are a weak judge between two places of a limb, and a marginal win is not
+// worth the jump. On pose_init_test's arm fitted overhead, the arm down the side and the arm
+// kept up scored 0.120 and 0.124 on the grid, and after a change of the hull below a
+// micrometre 0.131 and 0.124; refined, 0.098-0.100 against 0.127. On 12 bodies and hulls near
+// that test's, the arm came down in 2 without the ties and in 7 with them (10% instead of 25%:
+// 5). On the accuracy benchmark, refining a tie and taking the lower cost however small its
+// win made the MPJPEs' sum 278.2 -> 289.9 mm; as here, 277.8 mm (only MakeHuman 131_01
+// changed: 36.7 -> 36.3 mm, its worst frame 63.0 -> 65.7 mm).
+constexpr double kNearTie = 0.25;
+constexpr double kTieWin = 0.10;
+constexpr int kMaxTies = 3;
+constexpr double kAlternativeApart = 40 * kPi / 180;
+
 // The limb search (see pose_init.h): from q, of search-resolution cost *cost, the two sides'
 // legs and then arms swapped (taken from the mirror image), then each limb in turn over its
 // grid, holding the rest of the body. A change is kept when it lowers the cost by more than
-// `margin`; *cost is updated and *scored counts the poses scored.
+// `margin`; *cost is updated and *scored counts the poses scored. `alternatives` (optional)
+// gets the returned pose with one limb in a near-tie place (kNearTie above), for up to kMaxTies
+// ties of the limbs that moved, the closest first.
 Eigen::VectorXd SearchLimbsFrom(const BodyModel& model, const SearchCost& cost_of,
                                 const std::vector<LimbDofs>& limbs, Eigen::VectorXd q,
-                                double margin, int threads, double* cost, int* scored) {
+                                double margin, int threads, double* cost, int* scored,
+                                std::vector<Eigen::VectorXd>* alternatives = nullptr) {
   const Skeleton& sk = model.skeleton;
   auto take_best = [&](const std::vector<Eigen::VectorXd>& trials) {
     if (trials.empty()) return -1;
@@ -362,6 +383,14 @@ Eigen::VectorXd SearchLimbsFrom(const BodyModel& model, const SearchCost& cost_o
     const int i = take_best(trials);
     if (i >= 0) q = trials[i];
   }
+  // The near ties so far: cost ratio to the kept pose, limb (index into limbs) and pose (of
+  // whose entries only that limb's are taken).
+  struct Tie {
+    double gap;
+    int limb;
+    Eigen::VectorXd pose;
+  };
+  std::vector<Tie> ties;
   for (const LimbDofs& limb : limbs) {
     // Stage 1: the swing grid, with the distal joint as it is, straight and folded.
     std::vector<std::pair<double, double>> swings;
@@ -389,8 +418,49 @@ Eigen::VectorXd SearchLimbsFrom(const BodyModel& model, const SearchCost& cost_o
         }
       }
     }
-    const int i = take_best(second);
-    if (i >= 0) q = second[i];
+    const std::vector<double> c2 = ScoreAll(cost_of, second, threads);
+    *scored += static_cast<int>(second.size());
+    const int i =
+        second.empty() ? -1 : static_cast<int>(std::min_element(c2.begin(), c2.end()) - c2.begin());
+    if (i < 0 || !(c2[i] < *cost - margin)) continue;  // the limb stays
+    // The limb moves: its near ties, the best poses of places apart from the kept one's and
+    // from each other (kAlternativeApart in a swing dof), among the grid's and q's own, best
+    // first.
+    if (alternatives != nullptr) {
+      auto apart = [&](const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
+        return std::abs(a[limb.swing_a] - b[limb.swing_a]) > kAlternativeApart ||
+               std::abs(a[limb.swing_b] - b[limb.swing_b]) > kAlternativeApart;
+      };
+      std::vector<std::pair<double, const Eigen::VectorXd*>> near;
+      for (size_t t = 0; t < second.size(); ++t) {
+        if (c2[t] <= c2[i] * (1 + kNearTie)) near.emplace_back(c2[t], &second[t]);
+      }
+      if (*cost <= c2[i] * (1 + kNearTie)) near.emplace_back(*cost, &q);
+      std::stable_sort(near.begin(), near.end(),
+                       [](const auto& x, const auto& y) { return x.first < y.first; });
+      std::vector<const Eigen::VectorXd*> places = {&second[i]};
+      for (const auto& [c, pose] : near) {
+        bool new_place = true;
+        for (const Eigen::VectorXd* p : places) new_place = new_place && apart(*pose, *p);
+        if (!new_place) continue;
+        places.push_back(pose);
+        ties.push_back({c / std::max(c2[i], 1e-12), static_cast<int>(&limb - limbs.data()), *pose});
+      }
+    }
+    q = second[i];
+    *cost = c2[i];
+  }
+  if (alternatives != nullptr) {
+    alternatives->clear();
+    std::stable_sort(ties.begin(), ties.end(),
+                     [](const Tie& x, const Tie& y) { return x.gap < y.gap; });
+    for (const Tie& tie : ties) {
+      if (static_cast<int>(alternatives->size()) == kMaxTies) break;
+      const LimbDofs& limb = limbs[tie.limb];
+      Eigen::VectorXd t = q;
+      for (const int d : {limb.swing_a, limb.swing_b, limb.twist, limb.bend}) t[d] = tie.pose[d];
+      alternatives->push_back(ClampToLimits(sk, t));
+    }
   }
   return q;
 }
@@ -975,8 +1045,9 @@ Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTar
   r.cost = cost;
   double searched = cost;
   const std::vector<LimbDofs> limbs = Limbs(DofIndex(model.skeleton));
-  Eigen::VectorXd moved =
-      SearchLimbsFrom(model, cost_of, limbs, q, margin, threads, &searched, &r.scored);
+  std::vector<Eigen::VectorXd> alternatives;
+  Eigen::VectorXd moved = SearchLimbsFrom(model, cost_of, limbs, q, margin, threads, &searched,
+                                          &r.scored, &alternatives);
   if (refined_starts > 0) {
     moved = RefinedArmStarts(model, cost_of, limbs, fit, refine, refined_starts, margin, threads,
                              refiner, moved, &searched, &r.scored, &r.starts_refined);
@@ -986,15 +1057,22 @@ Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTar
   // limb, and it would pull the limb back there.
   PoseRefineOptions on_data = refine;
   on_data.temporal_weight = 0;
-  auto refined = refiner->Refine(moved, fit, on_data);
-  if (!refined.ok()) return refined.status().WithContext("limb search");
-  r.refined = true;
-  const double refined_cost = cost_of(refined->q);
-  if (refined_cost < cost) {
-    r.q = refined->q;
-    r.cost = refined_cost;
-    r.moved = true;
-    r.refinement = std::move(refined).value();
+  // The search's pose, then the near ties' (SearchLimbsFrom), which must win by kTieWin.
+  std::vector<const Eigen::VectorXd*> starts = {&moved};
+  for (const Eigen::VectorXd& a : alternatives) starts.push_back(&a);
+  for (const Eigen::VectorXd* start : starts) {
+    auto refined = refiner->Refine(*start, fit, on_data);
+    if (!refined.ok()) return refined.status().WithContext("limb search");
+    r.refined = true;
+    const bool tie = start != &moved;
+    r.alternatives_refined += tie ? 1 : 0;
+    const double refined_cost = cost_of(refined->q);
+    if (refined_cost < (tie ? (1 - kTieWin) * r.cost : r.cost)) {
+      r.q = refined->q;
+      r.cost = refined_cost;
+      r.moved = true;
+      r.refinement = std::move(refined).value();
+    }
   }
   return r;
 }

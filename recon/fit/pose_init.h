@@ -126,22 +126,28 @@ Result<PoseInitResult> InitialisePose(const BodyModel& model, const PoseInitData
 // a limb may have been lost): the limb search scored on `target` at the search resolution, from
 // q's cost `cost` (negative: scored here), keeping a change that lowers it by more than
 // `margin` (in [0, 1)); when a limb moved, the pose is refined on `fit` with `refine` by
-// `refiner` (a refiner of `model`) and kept if its cost is still lower than q's. That refinement
-// has no temporal term (refine.temporal_weight is taken as 0): a reference in `fit`, such as
-// tracking's prediction, is the pose that lost the limb. `threads` for the scoring, 0 = all.
-// With refined_starts > 0 (>= 0), each arm is then tried from its best grid poses of that many
-// swings away from its own, each refined briefly (2 passes of 6 iterations, no temporal term)
-// from its grid elbow and from the elbow half bent, the best kept if it beats the cost by
-// `margin`: an unrefined grid pose scores worse than a refined pose with the arm in the wrong
-// place (pose_init.cc, RefinedArmStarts); about 40 ms a refinement.
+// `refiner` (a refiner of `model`) and kept if its cost is still lower than q's. When a limb
+// that moved had grid poses in other places scoring within 25% of the one kept (near ties,
+// which the unrefined grid cannot decide), up to 3 of them are refined too, and one is taken
+// if its cost is lower by more than 10%. These refinements have no temporal term
+// (refine.temporal_weight is taken as 0): a reference in `fit`, such as tracking's prediction, is
+// the pose that lost the limb. `threads` for the scoring, 0 = all. With refined_starts > 0 (>= 0),
+// each arm is then tried from its best grid poses of that many swings away from its own, each
+// refined briefly (2 passes of 6 iterations, no temporal term) from its grid elbow and from the
+// elbow half bent, the best kept if it beats the cost by `margin`: an unrefined grid pose scores
+// worse than a refined pose with the arm in the wrong place (pose_init.cc, RefinedArmStarts); about
+// 40 ms a refinement.
 struct LimbSearchResult {
-  Eigen::VectorXd q;            // the pose kept: q itself unless `moved`
-  bool moved = false;           // a limb moved and the refined pose scored better
-  bool refined = false;         // a refinement was run
-  double cost_before = 0;       // q's silhouette cost (search resolution)
-  double cost = 0;              // the kept pose's
-  int scored = 0;               // poses scored
-  int starts_refined = 0;       // refined starts run (refined_starts, below)
+  Eigen::VectorXd q;       // the pose kept: q itself unless `moved`
+  bool moved = false;      // a limb moved and the refined pose scored better
+  bool refined = false;    // a refinement was run
+  double cost_before = 0;  // q's silhouette cost (search resolution)
+  double cost = 0;         // the kept pose's
+  int scored = 0;          // poses scored
+  int starts_refined = 0;  // refined starts run (refined_starts, below)
+  // Near ties refined too: grid poses of a limb that moved, elsewhere than the one kept and
+  // scoring within 25% of it (pose_init.cc, kNearTie), at most 3.
+  int alternatives_refined = 0;
   PoseRefineResult refinement;  // when moved
 };
 Result<LimbSearchResult> SearchLimbs(const BodyModel& model, const SilhouetteTarget& target,

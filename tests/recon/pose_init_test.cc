@@ -577,6 +577,72 @@ TEST_F(PoseInitTest, RefinedStartsBringDownAnArmFittedOverhead) {
                    .ok());
 }
 
+// The same arm fitted overhead, on 12 bodies and hulls near that test's: upper-arm girths 1.15 to
+// 1.3 and hull cells of 9, 10 and 11 mm. Refined from the truth, the arm scores 0.090-0.106 in
+// every one, below the 0.126-0.137 of the poses the search kept where it failed: the search, not
+// the silhouettes, loses the arm. The grid's near ties refined as well (SearchLimbs) bring it
+// down in 7 of the 12; without them 2 of the 12 came down, the test above being one.
+TEST_F(PoseInitTest, NearTiesBringDownAnArmFittedOverheadOnNearbyBodies) {
+  const Eigen::VectorXd truth = Moved(LimbSearchPose(), {{"right_shoulder.abduction", -0.96},
+                                                         {"right_shoulder.flexion", 0.43},
+                                                         {"right_shoulder.twist", 0.38},
+                                                         {"right_elbow.flexion", 1.17}});
+  auto refiner = PoseRefiner::Create(*body_);
+  ASSERT_TRUE(refiner.ok()) << refiner.status().ToString();
+  const PoseInitOptions init;
+  int down = 0, tried = 0, with_ties = 0;
+  for (const double girth : {1.15, 1.2, 1.25, 1.3}) {
+    ShapeParams other;
+    other.stature = 1.70;
+    other.chest_girth = 1.2;
+    other.waist_girth = 1.2;
+    other.thigh_girth = 1.2;
+    other.upper_arm_girth = girth;
+    other.upper_arm_length = 0.9;
+    auto subject = MakeTemplateBody(other);
+    ASSERT_TRUE(subject.ok()) << subject.status().ToString();
+    for (const double voxel : {0.009, 0.01, 0.011}) {
+      Frame f;
+      const TriMesh posed = subject->PosedMesh(truth);
+      for (const Camera& c : *cameras_) f.masks.push_back(RasteriseSilhouette(c, posed));
+      VisualHullOptions ho;
+      ho.voxel_size = voxel;
+      auto hull = ComputeVisualHull(*cameras_, f.masks, ho);
+      ASSERT_TRUE(hull.ok()) << hull.status().ToString();
+      f.hull = std::move(hull).value();
+      auto caster = RayCaster::Create(f.hull.mesh);
+      ASSERT_TRUE(caster.ok()) << caster.status().ToString();
+      f.caster = std::move(caster).value();
+      auto target = SilhouetteTarget::Create(*cameras_, f.masks);
+      ASSERT_TRUE(target.ok()) << target.status().ToString();
+      f.target = std::make_unique<SilhouetteTarget>(std::move(target).value());
+      const PoseFitData fit = MakePoseFitData(&f.hull.mesh, f.caster.get(), *f.target);
+      auto overhead = refiner->get()->Refine(Moved(truth, {{"right_shoulder.abduction", 2.11},
+                                                           {"right_shoulder.flexion", 2.42},
+                                                           {"right_shoulder.twist", -0.15},
+                                                           {"right_elbow.flexion", 0.49}}),
+                                             fit, init.full);
+      ASSERT_TRUE(overhead.ok()) << overhead.status().ToString();
+      auto r = SearchLimbs(*body_, *f.target, fit, overhead->q, -1.0, init.limb_margin, init.full,
+                           0, refiner->get());
+      ASSERT_TRUE(r.ok()) << r.status().ToString();
+      const double before = JointDistance(overhead->q, truth, "right_wrist");
+      const double after = JointDistance(r->q, truth, "right_wrist");
+      std::printf(
+          "upper-arm girth %.2f, cells %.0f mm: wrist %.0f -> %.0f mm off, cost %.4f, %d "
+          "near ties refined\n",
+          girth, 1000 * voxel, 1000 * before, 1000 * after, r->cost, r->alternatives_refined);
+      EXPECT_GT(before, 0.3);
+      ++tried;
+      if (after < 0.05) ++down;
+      if (r->alternatives_refined > 0) ++with_ties;
+    }
+  }
+  std::printf("arm brought down in %d of %d, near ties refined in %d\n", down, tried, with_ties);
+  EXPECT_GE(down, 7);
+  EXPECT_GT(with_ties, 0);
+}
+
 // As tracking calls it: the frame's data carry the prediction as the temporal reference, and the
 // prediction is the pose that lost the limb. The searched limb is refined on the data alone, so
 // the reference does not pull it back.
