@@ -66,12 +66,12 @@ class PoseInitTest : public ::testing::Test {
 
   // Masks, hull and silhouette target of the body (or of `subject`) at pose q.
   static Frame MakeFrame(const Eigen::VectorXd& q, const std::vector<Camera>& cameras,
-                         const BodyModel* subject = nullptr) {
+                         const BodyModel* subject = nullptr, double voxel = 0.01) {
     Frame f;
     const TriMesh posed = (subject != nullptr ? *subject : *body_).PosedMesh(q);
     for (const Camera& c : cameras) f.masks.push_back(RasteriseSilhouette(c, posed));
     VisualHullOptions ho;
-    ho.voxel_size = 0.01;
+    ho.voxel_size = voxel;
     ho.surface.target_edge_length = 0;
     auto hull = ComputeVisualHull(cameras, f.masks, ho);
     EXPECT_TRUE(hull.ok()) << hull.status().ToString();
@@ -129,6 +129,39 @@ class PoseInitTest : public ::testing::Test {
     q[1] = -0.1;
     q[3] = 1.3;
     return q;
+  }
+
+  // The arm tests' subject: the limb searches' pose with the right arm hanging bent at the
+  // side, the hand in front of the belly.
+  static Eigen::VectorXd ArmHangingBentPose() {
+    return Moved(LimbSearchPose(), {{"right_shoulder.abduction", -0.96},
+                                    {"right_shoulder.flexion", 0.43},
+                                    {"right_shoulder.twist", 0.38},
+                                    {"right_elbow.flexion", 1.17}});
+  }
+
+  // Another body than the one searched (as a personalised model is never the subject exactly):
+  // broader, heavier, with shorter upper arms of the given girth.
+  static Result<BodyModel> OtherBody(double upper_arm_girth) {
+    ShapeParams other;
+    other.stature = 1.70;
+    other.chest_girth = 1.2;
+    other.waist_girth = 1.2;
+    other.thigh_girth = 1.2;
+    other.upper_arm_girth = upper_arm_girth;
+    other.upper_arm_length = 0.9;
+    return MakeTemplateBody(other);
+  }
+
+  // Pose `truth` with the right arm overhead as the fit had it, refined there on `fit` as the
+  // fit's pose was.
+  static Result<PoseRefineResult> ArmFittedOverhead(const Eigen::VectorXd& truth,
+                                                    const PoseFitData& fit, PoseRefiner* refiner) {
+    return refiner->Refine(Moved(truth, {{"right_shoulder.abduction", 2.11},
+                                         {"right_shoulder.flexion", 2.42},
+                                         {"right_shoulder.twist", -0.15},
+                                         {"right_elbow.flexion", 0.49}}),
+                           fit, PoseInitOptions().full);
   }
 
   // Distance between one joint's positions at two poses (m).
@@ -521,20 +554,8 @@ TEST_F(PoseInitTest, SearchLimbsFindsAForearmFoldedToTheChest) {
 // the arm too; on the noisy MakeHuman capture it does not, and the refined starts decide there
 // (fit_stage_test, MakeHumanFitFramesKeepNoArmOnTheWrongSide).
 TEST_F(PoseInitTest, RefinedStartsBringDownAnArmFittedOverhead) {
-  const Eigen::VectorXd truth = Moved(LimbSearchPose(), {{"right_shoulder.abduction", -0.96},
-                                                         {"right_shoulder.flexion", 0.43},
-                                                         {"right_shoulder.twist", 0.38},
-                                                         {"right_elbow.flexion", 1.17}});
-  // The masks of another body than the one searched (as a personalised model is never the
-  // subject exactly): broader, heavier, with shorter upper arms.
-  ShapeParams other;
-  other.stature = 1.70;
-  other.chest_girth = 1.2;
-  other.waist_girth = 1.2;
-  other.thigh_girth = 1.2;
-  other.upper_arm_girth = 1.25;
-  other.upper_arm_length = 0.9;
-  auto subject = MakeTemplateBody(other);
+  const Eigen::VectorXd truth = ArmHangingBentPose();
+  auto subject = OtherBody(1.25);
   ASSERT_TRUE(subject.ok()) << subject.status().ToString();
   const Frame frame = MakeFrame(truth, *cameras_, &*subject);
   ASSERT_NE(frame.caster, nullptr);
@@ -545,12 +566,7 @@ TEST_F(PoseInitTest, RefinedStartsBringDownAnArmFittedOverhead) {
   const PoseInitOptions init;
   const int refined_starts = FitStageOptions().limb_research_starts;  // as the fit's second search
   ASSERT_GT(refined_starts, 0);
-  // The arm overhead as the fit had it, refined there as the fit's pose was.
-  auto overhead = refiner->get()->Refine(Moved(truth, {{"right_shoulder.abduction", 2.11},
-                                                       {"right_shoulder.flexion", 2.42},
-                                                       {"right_shoulder.twist", -0.15},
-                                                       {"right_elbow.flexion", 0.49}}),
-                                         fit, init.full);
+  auto overhead = ArmFittedOverhead(truth, fit, refiner->get());
   ASSERT_TRUE(overhead.ok()) << overhead.status().ToString();
   auto wrist_error = [&](const Eigen::VectorXd& q) {
     return JointDistance(q, truth, "right_wrist");
@@ -583,45 +599,20 @@ TEST_F(PoseInitTest, RefinedStartsBringDownAnArmFittedOverhead) {
 // the silhouettes, loses the arm. The grid's near ties refined as well (SearchLimbs) bring it
 // down in 7 of the 12; without them 2 of the 12 came down, the test above being one.
 TEST_F(PoseInitTest, NearTiesBringDownAnArmFittedOverheadOnNearbyBodies) {
-  const Eigen::VectorXd truth = Moved(LimbSearchPose(), {{"right_shoulder.abduction", -0.96},
-                                                         {"right_shoulder.flexion", 0.43},
-                                                         {"right_shoulder.twist", 0.38},
-                                                         {"right_elbow.flexion", 1.17}});
+  const Eigen::VectorXd truth = ArmHangingBentPose();
   auto refiner = PoseRefiner::Create(*body_);
   ASSERT_TRUE(refiner.ok()) << refiner.status().ToString();
   const PoseInitOptions init;
   int down = 0, tried = 0, with_ties = 0;
   for (const double girth : {1.15, 1.2, 1.25, 1.3}) {
-    ShapeParams other;
-    other.stature = 1.70;
-    other.chest_girth = 1.2;
-    other.waist_girth = 1.2;
-    other.thigh_girth = 1.2;
-    other.upper_arm_girth = girth;
-    other.upper_arm_length = 0.9;
-    auto subject = MakeTemplateBody(other);
+    auto subject = OtherBody(girth);
     ASSERT_TRUE(subject.ok()) << subject.status().ToString();
     for (const double voxel : {0.009, 0.01, 0.011}) {
-      Frame f;
-      const TriMesh posed = subject->PosedMesh(truth);
-      for (const Camera& c : *cameras_) f.masks.push_back(RasteriseSilhouette(c, posed));
-      VisualHullOptions ho;
-      ho.voxel_size = voxel;
-      auto hull = ComputeVisualHull(*cameras_, f.masks, ho);
-      ASSERT_TRUE(hull.ok()) << hull.status().ToString();
-      f.hull = std::move(hull).value();
-      auto caster = RayCaster::Create(f.hull.mesh);
-      ASSERT_TRUE(caster.ok()) << caster.status().ToString();
-      f.caster = std::move(caster).value();
-      auto target = SilhouetteTarget::Create(*cameras_, f.masks);
-      ASSERT_TRUE(target.ok()) << target.status().ToString();
-      f.target = std::make_unique<SilhouetteTarget>(std::move(target).value());
+      const Frame f = MakeFrame(truth, *cameras_, &*subject, voxel);
+      ASSERT_NE(f.caster, nullptr);
+      ASSERT_NE(f.target, nullptr);
       const PoseFitData fit = MakePoseFitData(&f.hull.mesh, f.caster.get(), *f.target);
-      auto overhead = refiner->get()->Refine(Moved(truth, {{"right_shoulder.abduction", 2.11},
-                                                           {"right_shoulder.flexion", 2.42},
-                                                           {"right_shoulder.twist", -0.15},
-                                                           {"right_elbow.flexion", 0.49}}),
-                                             fit, init.full);
+      auto overhead = ArmFittedOverhead(truth, fit, refiner->get());
       ASSERT_TRUE(overhead.ok()) << overhead.status().ToString();
       auto r = SearchLimbs(*body_, *f.target, fit, overhead->q, -1.0, init.limb_margin, init.full,
                            0, refiner->get());
