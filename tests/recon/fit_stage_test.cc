@@ -24,6 +24,7 @@
 #include "recon/raycast/mesh_raster.h"
 #include "recon/silhouette/silhouette.h"
 #include "recon/synth/synth_capture.h"
+#include "tests/support/subjects.h"
 #include "tests/support/test_data.h"
 
 namespace mocap {
@@ -177,11 +178,7 @@ TEST(FitStageTest, PersonalisesAFarFromDefaultTemplateSubject) {
   fs::remove_all(so.out_dir);
   so.num_frames = 30;
   so.EnableRealism();
-  so.shape.stature = 1.62;
-  so.shape.thigh_girth = 1.2;
-  so.shape.chest_girth = 1.15;
-  so.shape.upper_arm_length = 0.92;
-  so.shape.shank_length = 1.07;
+  so.shape = testing::FarFromDefaultShape();
   auto synth = WriteSyntheticCapture(so);
   ASSERT_TRUE(synth.ok()) << synth.status().ToString();
   auto capture = Capture::Open(so.out_dir);

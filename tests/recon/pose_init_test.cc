@@ -19,6 +19,7 @@
 #include "recon/raycast/mesh_raster.h"
 #include "recon/synth/procedural_motion.h"
 #include "recon/track/track_stage.h"
+#include "tests/support/subjects.h"
 
 namespace mocap {
 namespace {
@@ -244,12 +245,7 @@ TEST_F(PoseInitTest, FindsThePoseFromRandomPlacementsAndHeadings) {
 // on the template at the stature the hull shows (fit_stage.cc). The joints are compared with
 // the subject's own; its proportions alone put a found pose's joints some 10-20 mm from them.
 TEST_F(PoseInitTest, FindsAnotherSubjectFromRandomPlacementsAndHeadings) {
-  ShapeParams far;
-  far.stature = 1.62;
-  far.thigh_girth = 1.2;
-  far.chest_girth = 1.15;
-  far.upper_arm_length = 0.92;
-  far.shank_length = 1.07;
+  const ShapeParams far = testing::FarFromDefaultShape();
   auto subject = MakeTemplateBody(far);
   ASSERT_TRUE(subject.ok()) << subject.status().ToString();
   std::mt19937 rng(17);

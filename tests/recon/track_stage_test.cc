@@ -27,6 +27,7 @@
 #include "recon/fit/fit_stage.h"
 #include "recon/synth/synth_capture.h"
 #include "tests/support/random_pose.h"
+#include "tests/support/subjects.h"
 #include "tests/support/test_data.h"
 
 namespace mocap {
@@ -188,11 +189,7 @@ fs::path FarShapeCapture(const std::string& name, int frames, bool corrupt_one_m
   so.num_frames = frames;
   so.EnableRealism();
   so.corrupt_one_mask = corrupt_one_mask;
-  so.shape.stature = 1.62;
-  so.shape.thigh_girth = 1.2;
-  so.shape.chest_girth = 1.15;
-  so.shape.upper_arm_length = 0.92;
-  so.shape.shank_length = 1.07;
+  so.shape = testing::FarFromDefaultShape();
   so.write_truth_meshes = false;
   auto synth = WriteSyntheticCapture(so);
   EXPECT_TRUE(synth.ok()) << synth.status().ToString();
