@@ -787,8 +787,32 @@ Result<EvalReport> EvaluateResult(const fs::path& result_dir, const fs::path& tr
   report.pa_mpjpe_mm = 1000.0 * sum_pa / nf;
   report.joint_offset_mm = 1000.0 * offset;
   double sum_removed = 0;
-  for (int k = 0; k < nf; ++k) sum_removed += MeanRowNorm(est[k] - tru[k] - offset);
+  report.per_frame.resize(nf);
+  for (int k = 0; k < nf; ++k) {
+    const double removed = MeanRowNorm(est[k] - tru[k] - offset);
+    sum_removed += removed;
+    EvalReport::Frame& pf = report.per_frame[k];
+    pf.index = indices[k];
+    pf.valid = valid[k];
+    pf.mpjpe_mm = 1000.0 * MeanRowNorm(est[k] - tru[k]);
+    pf.offset_removed_mm = 1000.0 * removed;
+  }
   report.mpjpe_offset_removed_mm = 1000.0 * sum_removed / nf;
+  // The worst second: a sliding window of the result's fps in compared frames.
+  {
+    const int w = std::clamp(static_cast<int>(std::lround(std::min(result.fps, 1e6))), 1, nf);
+    double window = 0;
+    for (int k = 0; k < nf; ++k) {
+      window += report.per_frame[k].mpjpe_mm;
+      if (k >= w) window -= report.per_frame[k - w].mpjpe_mm;
+      if (k + 1 >= w &&
+          (report.worst_second_first < 0 || window / w > report.worst_second_mpjpe_mm)) {
+        report.worst_second_first = indices[k + 1 - w];
+        report.worst_second_last = indices[k];
+        report.worst_second_mpjpe_mm = window / w;
+      }
+    }
+  }
 
   // Acceleration error over evenly spaced triples.
   double sum_acc = 0;
@@ -877,6 +901,13 @@ Status WriteEvalJson(const EvalReport& r, const fs::path& path) {
                {"mean_drift_mm", r.foot_sliding->mean_drift_mm},
                {"max_drift_mm", r.foot_sliding->max_drift_mm}};
   }
+  Json per_frame = Json::array();
+  for (const EvalReport::Frame& f : r.per_frame) {
+    per_frame.push_back({{"index", f.index},
+                         {"valid", f.valid},
+                         {"mpjpe_mm", f.mpjpe_mm},
+                         {"offset_removed_mm", f.offset_removed_mm}});
+  }
   const Json j = {{"format", kEvalFormat},
                   {"result", r.result_dir.string()},
                   {"truth", r.truth_dir.string()},
@@ -894,6 +925,11 @@ Status WriteEvalJson(const EvalReport& r, const fs::path& path) {
                   {"mpjpe_offset_removed_mm", r.mpjpe_offset_removed_mm},
                   {"pa_mpjpe_mm", r.pa_mpjpe_mm},
                   {"worst_frame", {{"index", r.worst_frame}, {"mpjpe_mm", r.worst_frame_mpjpe_mm}}},
+                  {"worst_second",
+                   {{"first", r.worst_second_first},
+                    {"last", r.worst_second_last},
+                    {"mpjpe_mm", r.worst_second_mpjpe_mm}}},
+                  {"per_frame", per_frame},
                   {"accel_error_mm_per_frame2", OptionalNumber(r.accel_error_mm)},
                   {"per_joint", per_joint},
                   {"joint_angles", angles},
@@ -919,6 +955,9 @@ std::string FormatEvalReport(const EvalReport& r) {
   line("PA-MPJPE", Fixed(r.pa_mpjpe_mm, 1) + " mm");
   line("worst frame",
        std::to_string(r.worst_frame) + ": " + Fixed(r.worst_frame_mpjpe_mm, 1) + " mm");
+  line("worst second", "frames " + std::to_string(r.worst_second_first) + "-" +
+                           std::to_string(r.worst_second_last) + ": " +
+                           Fixed(r.worst_second_mpjpe_mm, 1) + " mm");
   line("acceleration",
        r.accel_error_mm ? Fixed(*r.accel_error_mm, 2) + " mm/frame^2" : std::string("-"));
   line("joint angles", r.joint_angles

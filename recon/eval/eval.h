@@ -89,6 +89,19 @@ struct EvalReport {
   Points3 joint_offset_mm;             // #joint_names by 3: mean (estimate - truth) (mm)
   int worst_frame = -1;                // index of the frame with the largest MPJPE
   double worst_frame_mpjpe_mm = 0;     // its MPJPE
+  // Each compared frame, in the result's order: where in a capture the error lies.
+  struct Frame {
+    int index = 0;                 // capture frame number
+    bool valid = true;             // as the result marks it
+    double mpjpe_mm = 0;           // mean joint error
+    double offset_removed_mm = 0;  // the same after removing each joint's mean offset
+  };
+  std::vector<Frame> per_frame;
+  // The second (the result's fps in consecutive compared frames, at least 1) of the largest mean
+  // MPJPE: its first and last capture frame and that mean.
+  int worst_second_first = -1;
+  int worst_second_last = -1;
+  double worst_second_mpjpe_mm = 0;
   // Mean acceleration error (mm/frame^2); absent with fewer than three evenly spaced frames.
   std::optional<double> accel_error_mm;
 

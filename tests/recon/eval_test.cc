@@ -246,6 +246,43 @@ TEST_F(Eval, InvalidAndOffFramesAreCountedAndTheSpikeShowsInTheAcceleration) {
   EXPECT_NEAR(r->mpjpe_offset_removed_mm, (125.0 + 5 * 25.0) / kFrames, 1e-6);
   // A spike that is one rigid translation of the frame is a similarity: PA-MPJPE stays 0.
   EXPECT_LT(r->pa_mpjpe_mm, 1e-6);
+  // Per frame: the spike at frame 4 alone, the invalid frames marked.
+  ASSERT_EQ(r->per_frame.size(), static_cast<size_t>(kFrames));
+  for (int k = 0; k < kFrames; ++k) {
+    SCOPED_TRACE(k);
+    EXPECT_EQ(r->per_frame[k].index, result.frames[k].index);
+    EXPECT_EQ(r->per_frame[k].valid, k != 1 && k != 3);
+    EXPECT_NEAR(r->per_frame[k].mpjpe_mm, k == 4 ? 150.0 : 0.0, 1e-6);
+    EXPECT_NEAR(r->per_frame[k].offset_removed_mm, k == 4 ? 125.0 : 25.0, 1e-6);
+  }
+}
+
+TEST_F(Eval, TheWorstSecondIsTheWindowOfLargestMeanError) {
+  JointsFile result = truth();
+  ASSERT_EQ(kFrames, 6);
+  result.fps = 2;  // a second is two frames
+  // Frames 2 and 3 are 40 and 100 mm off, frame 5 is 120 mm off: frames 2-3 (70 mm) beat 4-5
+  // (60 mm), though frame 5 is the worst frame.
+  const double off[kFrames] = {0, 0, 0.04, 0.10, 0, 0.12};
+  for (int k = 0; k < kFrames; ++k) {
+    for (int j = 0; j < result.frames[k].joints.rows(); ++j)
+      result.frames[k].joints(j, 2) += off[k];
+  }
+  const fs::path dir = MakeResult("eval_worst_second", result, nullptr, false, false);
+  auto r = EvaluateResult(dir, capture() / "truth");
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->worst_frame, result.frames[5].index);
+  EXPECT_EQ(r->worst_second_first, result.frames[2].index);
+  EXPECT_EQ(r->worst_second_last, result.frames[3].index);
+  EXPECT_NEAR(r->worst_second_mpjpe_mm, 70.0, 1e-6);
+  // At the truth's 30 fps the window is the whole clip of 6 frames.
+  result.fps = 30;
+  const fs::path whole = MakeResult("eval_worst_second_whole", result, nullptr, false, false);
+  auto w = EvaluateResult(whole, capture() / "truth");
+  ASSERT_TRUE(w.ok()) << w.status().ToString();
+  EXPECT_EQ(w->worst_second_first, result.frames.front().index);
+  EXPECT_EQ(w->worst_second_last, result.frames.back().index);
+  EXPECT_NEAR(w->worst_second_mpjpe_mm, 260.0 / kFrames, 1e-6);
 }
 
 TEST_F(Eval, JointAnglesCompareEachJointsRotations) {
@@ -512,10 +549,15 @@ TEST_F(Eval, WritesEvalJsonAndATable) {
   EXPECT_TRUE(j["joint_angles"].is_object());
   EXPECT_TRUE(j["silhouettes"].is_null());  // no body.glb in this result
   EXPECT_TRUE(j["accel_error_mm_per_frame2"].is_number());
+  ASSERT_EQ(j["per_frame"].size(), static_cast<size_t>(kFrames));
+  EXPECT_EQ(j["per_frame"][0]["index"], r->per_frame[0].index);
+  EXPECT_TRUE(j["per_frame"][0]["mpjpe_mm"].is_number());
+  EXPECT_TRUE(j["per_frame"][0]["valid"].is_boolean());
+  EXPECT_TRUE(j["worst_second"]["mpjpe_mm"].is_number());
   EXPECT_FALSE(j["notes"].empty());
   const std::string table = FormatEvalReport(*r);
   for (const char* part :
-       {"MPJPE", "PA-MPJPE", "left_wrist", "silhouette IoU", "surface", "note:"}) {
+       {"MPJPE", "PA-MPJPE", "worst second", "left_wrist", "silhouette IoU", "surface", "note:"}) {
     EXPECT_NE(table.find(part), std::string::npos) << part << "\n" << table;
   }
 }

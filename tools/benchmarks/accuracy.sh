@@ -11,6 +11,8 @@
 #   MOCAP=build/bin/mocap  MOCAP_SHARED_DATA=../shared/data  CLIPS="12_03 02_02 131_01"
 #   SUBJECTS="makehuman makehuman_target template_far"  FRAMES=0 (0: whole clips)
 #   REUSE_RESULTS=1: keep the results of cases already evaluated (resume an interrupted run)
+#   REUSE_FITS=1: keep each case's body model (body.glb, fit.json) from an earlier run and
+#     track again with `mocap run --resume`: a change to tracking measured in a third of the time
 # The CMU walks cover 2.7 to 3.9 m: each clip's path is centred on the ring's axis and the ring
 # is 5 m in radius (the tests' is 3 m), with a focal length of 700 px so that the subject stands
 # as tall in the images as at 3 m with the default 430 px.
@@ -74,11 +76,19 @@ evaluate() {
   local name="$1" capture="$2"; shift 2
   local result="$out/$name/result"
   if [[ "${REUSE_RESULTS:-0}" == 1 && -f "$result/eval.json" ]]; then return; fi
-  rm -rf "$result"
-  echo "== $name: mocap run" >&2
+  local resume=()
+  if [[ "${REUSE_FITS:-0}" == 1 && -f "$result/body.glb" && -f "$result/fit.json" ]]; then
+    # Everything but the body model goes; the run tracks again from it.
+    find "$result" -mindepth 1 -maxdepth 1 ! -name body.glb ! -name fit.json \
+      -exec rm -rf {} +
+    resume=(--resume)
+  else
+    rm -rf "$result"
+  fi
+  echo "== $name: mocap run ${resume[*]}" >&2
   local t0 t1
   t0=$(date +%s.%N)
-  "$mocap" run "$capture" --out "$result" "$@" > "$out/$name/run.log" 2>&1 ||
+  "$mocap" run "$capture" --out "$result" "${resume[@]}" "$@" > "$out/$name/run.log" 2>&1 ||
     { tail -20 "$out/$name/run.log" >&2; exit 1; }
   t1=$(date +%s.%N)
   echo "$t0 $t1" > "$out/$name/run_seconds"
@@ -118,7 +128,7 @@ import json, sys
 out, cases = sys.argv[1], sys.argv[2:]
 rows = []
 print(f"{'case':38s} {'frames':>6s} {'MPJPE':>6s} {'off-free':>8s} {'PA':>6s} {'worst':>6s} "
-      f"{'valid':>6s} {'off>100':>7s} {'slide':>6s} {'contacts':>8s} {'surf':>5s} {'p95':>5s} "
+      f"{'w-sec':>6s} {'valid':>6s} {'off>100':>7s} {'slide':>6s} {'contacts':>8s} {'surf':>5s} {'p95':>5s} "
       f"{'fps':>5s}")
 for name in cases:
     e = json.load(open(f"{out}/{name}/result/eval.json"))
@@ -132,6 +142,7 @@ for name in cases:
         "offset_free_mm": e["mpjpe_offset_removed_mm"],
         "pa_mpjpe_mm": e["pa_mpjpe_mm"],
         "worst_frame_mm": e["worst_frame"]["mpjpe_mm"] if isinstance(e["worst_frame"], dict) else None,
+        "worst_second_mm": e["worst_second"]["mpjpe_mm"] if e.get("worst_second") else None,
         "valid_share": fr["valid_share"],
         "valid_off_100mm": fr["valid_off"],
         "foot_slide_max_mm": e["foot_sliding"]["max_drift_mm"] if e.get("foot_sliding") else None,
@@ -146,6 +157,7 @@ for name in cases:
     fmt = lambda v, w, p=1: f"{v:{w}.{p}f}" if v is not None else f"{'-':>{w}s}"
     print(f"{name:38s} {row['frames']:6d} {fmt(row['mpjpe_mm'], 6)} {fmt(row['offset_free_mm'], 8)} "
           f"{fmt(row['pa_mpjpe_mm'], 6)} {fmt(row['worst_frame_mm'], 6)} "
+          f"{fmt(row['worst_second_mm'], 6)} "
           f"{100 * row['valid_share']:5.1f}% {row['valid_off_100mm']:7d} "
           f"{fmt(row['foot_slide_max_mm'], 6)} {row['contact_frames']:8d} "
           f"{fmt(row['surface_mean_mm'], 5)} {fmt(row['surface_p95_mm'], 5)} {row['frames_per_s']:5.1f}")
