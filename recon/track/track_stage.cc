@@ -192,6 +192,7 @@ Status TrackStageOptions::Validate() const {
   auto bad = [](const std::string& field, const std::string& why) {
     return InvalidArgument("track: " + field + " " + why);
   };
+  if (prior_views < 0) return bad("prior_views", "must be >= 0 (0: the prior not scaled)");
   if (key_frame_interval != 0 && key_frame_interval < 2) {
     return bad("key_frame_interval", "must be 0 (none) or >= 2");
   }
@@ -301,6 +302,9 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
 
   PoseRefineOptions refine = options.refine;
   refine.anchor_weight = options.contact_weight;
+  if (options.prior_views > 0 && !cameras.empty()) {
+    refine.prior_weight *= static_cast<double>(options.prior_views) / cameras.size();
+  }
   PoseInitOptions init = options.init;
   if (options.threads > 0) init.threads = options.threads;
 

@@ -47,6 +47,16 @@ struct TrackStageOptions {
   // working volume: chosen as the hull stage does.
   VisualHullOptions hull;
   PoseRefineOptions refine;  // the per-frame solve (tracking defaults, see the constructor)
+  // The pose prior of the per-frame solve, refine.prior_weight, holds for this many cameras;
+  // with N cameras the solve uses prior_weight * prior_views / N: more views leave less of the
+  // pose for the prior to decide. >= 0, 0 = not scaled; default 4 (8 cameras halve the prior,
+  // 4 keep it). On the accuracy benchmark (REUSE_FITS=1), against the prior unscaled at 1e-5:
+  // the 8-view cases' MPJPE summed 237.8 -> 230.9 mm (MakeHuman 131_01 35.1 -> 33.5, with a
+  // target 34.3 -> 31.7, far template 131_01 18.8 -> 17.8, 12_03 13.5 -> 12.8; the others
+  // within 0.4 mm). Four views with half the prior lost an arm for a second (MPJPE 38.6 -> 39.7,
+  // offset-free 12.1 -> 15.0), hence the scaling; 8 views with a fifth of it lost one in the
+  // MakeHuman-with-a-target 131_01 clip (worst frame 53.4 -> 77.6 mm).
+  int prior_views = 4;
   // Re-initialisation and key frames (12 headings, no limb search; the finalists screened at key
   // frames, where the tracked pose competes; see the constructor).
   PoseInitOptions init;

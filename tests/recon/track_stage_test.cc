@@ -312,9 +312,9 @@ TEST(TrackStageTest, MakeHumanWalkingHoldsFeetStill) {
   MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
   MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
   const MotionAccuracy acc = TrackMakeHuman("track_stage_test_makehuman", "", 0);
-  // The bounds: every frame valid, MPJPE <= 30 mm (measured 22.2 mm), <= 15 mm after
-  // removing each joint's mean offset (measured 10.1 mm), contacts found in a walk and feet held
-  // during them (<= 1 cm of sliding; measured 0.6 mm in 25 contact frames). The raw MPJPE holds
+  // The bounds: every frame valid, MPJPE <= 30 mm (measured 21.7 mm), <= 15 mm after
+  // removing each joint's mean offset (measured 8.9 mm), contacts found in a walk and feet held
+  // during them (<= 1 cm of sliding; measured 0.8 mm in 12 contact frames). The raw MPJPE holds
   // the difference between the two bodies' joint centres (fit_stage_test: about 28 mm at the
   // fitted frames), which the offset-free figure removes.
   EXPECT_GE(acc.valid_share, 0.98);
@@ -374,12 +374,12 @@ TEST(TrackStageTest, MakeHumanWithShapeTarget) {
                      "targets/universal-male-young-averagemuscle-minweight.target", 120);
   // The bounds above but the raw MPJPE, printed and not asserted: measured 34.1 mm, of which the
   // elbows, fitted 70 mm below this body's, hold most (its upper arm is 0.73 of the template's
-  // proportions); 10.4 mm offset-free, 0.4 mm of sliding in 17 contact frames.
+  // proportions); 10.7 mm offset-free, 0.2 mm of sliding in 8 contact frames.
   EXPECT_GE(acc.valid_share, 0.98);
   EXPECT_LE(acc.offset_free, 0.015);
   // 8, not the walk test's 10: since a contact ends once the heel rises 2 cm (contact_lift),
   // not 4, the contacts are shorter, and this clip has two flat stances (22 frames held before,
-  // 9 now). The bound still fails when no contact is found.
+  // 8-9 now). The bound still fails when no contact is found.
   EXPECT_GE(acc.contact_frames, 8);
   EXPECT_LE(acc.slide_max, 0.010);
 }
