@@ -764,10 +764,15 @@ Result<EvalReport> EvaluateResult(const fs::path& result_dir, const fs::path& tr
   report.joint_mpjpe_mm.assign(nj, 0.0);
   double sum = 0, sum_valid = 0, sum_pa = 0;
   int n_valid = 0;
+  report.per_frame.resize(nf);
   for (int k = 0; k < nf; ++k) {
     const Points3 d = est[k] - tru[k];
     const Eigen::VectorXd norms = d.rowwise().norm();
     const double frame_mpjpe = norms.mean();
+    EvalReport::Frame& pf = report.per_frame[k];
+    pf.index = indices[k];
+    pf.valid = valid[k];
+    pf.mpjpe_mm = 1000.0 * frame_mpjpe;
     sum += frame_mpjpe;
     if (valid[k]) {
       sum_valid += frame_mpjpe;
@@ -787,15 +792,10 @@ Result<EvalReport> EvaluateResult(const fs::path& result_dir, const fs::path& tr
   report.pa_mpjpe_mm = 1000.0 * sum_pa / nf;
   report.joint_offset_mm = 1000.0 * offset;
   double sum_removed = 0;
-  report.per_frame.resize(nf);
   for (int k = 0; k < nf; ++k) {
     const double removed = MeanRowNorm(est[k] - tru[k] - offset);
     sum_removed += removed;
-    EvalReport::Frame& pf = report.per_frame[k];
-    pf.index = indices[k];
-    pf.valid = valid[k];
-    pf.mpjpe_mm = 1000.0 * MeanRowNorm(est[k] - tru[k]);
-    pf.offset_removed_mm = 1000.0 * removed;
+    report.per_frame[k].offset_removed_mm = 1000.0 * removed;
   }
   report.mpjpe_offset_removed_mm = 1000.0 * sum_removed / nf;
   // The worst second: a sliding window of the result's fps in compared frames.
