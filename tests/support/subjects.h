@@ -6,7 +6,8 @@
 namespace mocap::testing {
 
 // The far-from-default template subject of the accuracy benchmark (tools/benchmarks/accuracy.sh,
-// template_far): short, with heavy thighs and chest, short upper arms and long shanks.
+// template_far; also fit_benchmark's subject): short, with heavy thighs and chest, short upper arms
+// and long shanks.
 inline ShapeParams FarFromDefaultShape() {
   ShapeParams s;
   s.stature = 1.62;

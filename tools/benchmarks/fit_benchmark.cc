@@ -37,6 +37,7 @@
 #include "recon/synth/renderer.h"
 #include "recon/track/track_stage.h"
 
+#include "tests/support/subjects.h"
 #include "tools/benchmarks/benchmark_support.h"
 
 namespace mocap {
@@ -169,12 +170,7 @@ FitScene& GetFitScene() {
   static FitScene* scene = [] {
     auto* f = new FitScene;
     const Scene& s = GetScene();
-    ShapeParams shape;
-    shape.stature = 1.62;
-    shape.thigh_girth = 1.2;
-    shape.chest_girth = 1.15;
-    shape.upper_arm_length = 0.92;
-    shape.shank_length = 1.07;
+    const ShapeParams shape = testing::FarFromDefaultShape();
     auto subject = ReshapeBody(s.body, ShapeParams(), shape);
     if (!subject.ok()) Die(subject.status());
     f->subject = std::move(subject).value();
