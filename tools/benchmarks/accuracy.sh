@@ -13,6 +13,9 @@
 #   REUSE_RESULTS=1: keep the results of cases already evaluated (resume an interrupted run)
 #   REUSE_FITS=1: keep each case's body model (body.glb, fit.json) from an earlier run and
 #     track again with `mocap run --resume`: a change to tracking measured in a third of the time
+#   REALISTIC=0: render the captures without the realistic options (exact masks and
+#     calibration, no image noise); use another OUT, as a capture rendered with other options is
+#     rendered again
 # The CMU walks cover 2.7 to 3.9 m: each clip's path is centred on the ring's axis and the ring
 # is 5 m in radius (the tests' is 3 m), with a focal length of 700 px so that the subject stands
 # as tall in the images as at 3 m with the default 430 px.
@@ -27,6 +30,10 @@ out="${1:-${TMPDIR:-/tmp}/mocap_accuracy}"
 clips="${CLIPS:-12_03 02_02 131_01}"
 subjects="${SUBJECTS:-makehuman makehuman_target template_far}"
 frames="${FRAMES:-0}"
+# The realistic options (image noise, lighting drift, shadows, mask noise, calibration error), or
+# none with REALISTIC=0: the method's own error, against which the noise's share is measured.
+realism=()
+if [[ "${REALISTIC:-1}" != 0 ]]; then realism=(--realistic); fi
 target="targets/universal-male-young-averagemuscle-minweight.target"
 
 if [[ ! -x "$mocap" ]]; then
@@ -57,17 +64,25 @@ subject_args() {
   esac
 }
 
-# render NAME SYNTH_ARGS...: the capture OUT/NAME/capture, once.
+# render NAME SYNTH_ARGS...: the capture OUT/NAME/capture, once (again when its synth options
+# differ from those it was rendered with, OUT/NAME/synth_args).
 render() {
   local name="$1"; shift
   local dir="$out/$name/capture"
-  if [[ ! -f "$dir/truth/joints.json" || ! -d "$dir/truth/meshes" ]]; then
+  local args=(${realism[@]+"${realism[@]}"} --frames "$frames" --truth-mesh-step 5
+    --centre-path --radius 5 --focal 700 "$@")
+  # Captures of earlier versions of this script have no synth_args; they were all realistic.
+  if [[ -f "$dir/truth/joints.json" && ! -f "$out/$name/synth_args" && ${#realism[@]} -gt 0 ]]; then
+    echo "${args[*]}" > "$out/$name/synth_args"
+  fi
+  if [[ ! -f "$dir/truth/joints.json" || ! -d "$dir/truth/meshes" ||
+        "$(cat "$out/$name/synth_args" 2>/dev/null)" != "${args[*]}" ]]; then
     rm -rf "$dir"
     mkdir -p "$out/$name"
     echo "== $name: rendering" >&2
-    "$mocap" synth --out "$dir" --realistic --frames "$frames" --truth-mesh-step 5 \
-      --centre-path --radius 5 --focal 700 "$@" \
+    "$mocap" synth --out "$dir" "${args[@]}" \
       > "$out/$name/synth.log" 2>&1 || { cat "$out/$name/synth.log" >&2; exit 1; }
+    echo "${args[*]}" > "$out/$name/synth_args"
   fi
 }
 
