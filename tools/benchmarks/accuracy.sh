@@ -13,6 +13,10 @@
 #   REUSE_RESULTS=1: keep the results of cases already evaluated (resume an interrupted run)
 #   REUSE_FITS=1: keep each case's body model (body.glb, fit.json) from an earlier run and
 #     track again with `mocap run --resume`: a change to tracking measured in a third of the time
+#   SEEDS="1 2 3": render every case once per synth seed (other noise, calibration error and
+#     masks; the first seed's cases keep their names, the others' end in _sSEED) and also print
+#     each case's mean and range over the seeds: one capture's MPJPE moves by millimetres with
+#     the noise alone, more than many a change being measured. Default "1"
 #   REALISTIC=0: render the captures without the realistic options (exact masks and
 #     calibration, no image noise); use another OUT, as a capture rendered with other options is
 #     rendered again
@@ -30,6 +34,7 @@ out="${1:-${TMPDIR:-/tmp}/mocap_accuracy}"
 clips="${CLIPS:-12_03 02_02 131_01}"
 subjects="${SUBJECTS:-makehuman makehuman_target template_far}"
 frames="${FRAMES:-0}"
+seeds="${SEEDS:-1}"
 # The realistic options (image noise, lighting drift, shadows, mask noise, calibration error), or
 # none with REALISTIC=0: the method's own error, against which the noise's share is measured.
 realism=()
@@ -112,34 +117,43 @@ evaluate() {
 }
 
 cases=()
-for subject in $subjects; do
-  for clip in $clips; do
-    name="${subject}_${clip}"
-    # shellcheck disable=SC2046
-    render "$name" $(subject_args "$subject") --bvh "$data/bvh/cmu/$clip.bvh"
-    evaluate "$name" "$out/$name/capture"
-    cases+=("$name")
+for seed in $seeds; do
+  # The first seed's cases keep their plain names (and captures); the others' end in _sSEED.
+  suffix=""
+  if [[ "$seed" != "${seeds%% *}" ]]; then suffix="_s$seed"; fi
+  # (mocap synth's own default seed is 1: its captures' options name no seed.)
+  seed_args=()
+  if [[ "$seed" != 1 ]]; then seed_args=(--seed "$seed"); fi
+  for subject in $subjects; do
+    for clip in $clips; do
+      name="${subject}_${clip}${suffix}"
+      # shellcheck disable=SC2046
+      render "$name" $(subject_args "$subject") --bvh "$data/bvh/cmu/$clip.bvh" \
+        ${seed_args[@]+"${seed_args[@]}"}
+      evaluate "$name" "$out/$name/capture"
+      cases+=("$name")
+    done
   done
-done
-first_clip="${clips%% *}"
-# Four views (every other camera of the ring), on the first MakeHuman capture.
-if [[ " $subjects " == *" makehuman "* ]]; then
-  name="makehuman_${first_clip}_four_views"
-  mkdir -p "$out/$name"
-  evaluate "$name" "$out/makehuman_${first_clip}/capture" --cameras 00,02,04,06
+  first_clip="${clips%% *}"
+  # Four views (every other camera of the ring), on the first MakeHuman capture.
+  if [[ " $subjects " == *" makehuman "* ]]; then
+    name="makehuman_${first_clip}_four_views${suffix}"
+    mkdir -p "$out/$name"
+    evaluate "$name" "$out/makehuman_${first_clip}${suffix}/capture" --cameras 00,02,04,06
+    cases+=("$name")
+  fi
+  # One of the 8 masks grossly wrong in every frame, a different view each frame, with the hull's
+  # tolerance k = 1 (with the default k = 0 every frame's hull loses what the bad view erases).
+  name="template_far_${first_clip}_corrupted${suffix}"
+  # shellcheck disable=SC2046
+  render "$name" $(subject_args template_far) --bvh "$data/bvh/cmu/$first_clip.bvh" \
+    --corrupt-one-mask ${seed_args[@]+"${seed_args[@]}"}
+  evaluate "$name" "$out/$name/capture" --tolerance 1
   cases+=("$name")
-fi
-# One of the 8 masks grossly wrong in every frame, a different view each frame, with the hull's
-# tolerance k = 1 (with the default k = 0 every frame's hull loses what the bad view erases).
-name="template_far_${first_clip}_corrupted"
-# shellcheck disable=SC2046
-render "$name" $(subject_args template_far) --bvh "$data/bvh/cmu/$first_clip.bvh" \
-  --corrupt-one-mask
-evaluate "$name" "$out/$name/capture" --tolerance 1
-cases+=("$name")
+done
 
 python3 - "$out" "${cases[@]}" <<'EOF'
-import json, sys
+import json, re, sys
 out, cases = sys.argv[1], sys.argv[2:]
 rows = []
 print(f"{'case':38s} {'frames':>6s} {'MPJPE':>6s} {'off-free':>8s} {'PA':>6s} {'worst':>6s} "
@@ -176,6 +190,23 @@ for name in cases:
           f"{100 * row['valid_share']:5.1f}% {row['valid_off_100mm']:7d} "
           f"{fmt(row['foot_slide_max_mm'], 6)} {row['contact_frames']:8d} "
           f"{fmt(row['surface_mean_mm'], 5)} {fmt(row['surface_p95_mm'], 5)} {row['frames_per_s']:5.1f}")
-json.dump({"format": "mocap.accuracy/1", "cases": rows}, open(f"{out}/summary.json", "w"), indent=1)
+# With several seeds: per case, the MPJPE's mean and range over the seeds' captures.
+groups = {}
+for row in rows:
+    groups.setdefault(re.sub(r"_s[0-9]+$", "", row["case"]), []).append(row)
+spread = []
+if any(len(g) > 1 for g in groups.values()):
+    print(f"\n{'case, over seeds':38s} {'seeds':>6s} {'MPJPE':>6s} {'min':>6s} {'max':>6s} "
+          f"{'off-free':>8s}")
+    for name, g in groups.items():
+        m = [r["mpjpe_mm"] for r in g]
+        o = [r["offset_free_mm"] for r in g]
+        spread.append({"case": name, "seeds": len(g), "mpjpe_mean_mm": sum(m) / len(m),
+                       "mpjpe_min_mm": min(m), "mpjpe_max_mm": max(m),
+                       "offset_free_mean_mm": sum(o) / len(o)})
+        print(f"{name:38s} {len(g):6d} {sum(m) / len(m):6.1f} {min(m):6.1f} {max(m):6.1f} "
+              f"{sum(o) / len(o):8.1f}")
+json.dump({"format": "mocap.accuracy/1", "cases": rows, "over_seeds": spread},
+          open(f"{out}/summary.json", "w"), indent=1)
 print(f"wrote {out}/summary.json")
 EOF
