@@ -77,6 +77,7 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
                       {"view_iou", f.view_iou},
                       {"mean_iou", f.mean_iou},
                       {"contacts", f.contacts},
+                      {"held_off_floor", f.held_off_floor},
                       {"image_motion_constraints", f.image_motion_constraints},
                       {"mask_parts_dropped", f.mask_parts_dropped},
                       {"residuals_m",

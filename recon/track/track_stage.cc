@@ -231,6 +231,9 @@ Status TrackStageOptions::Validate() const {
   if (!(contact_weight >= 0 && std::isfinite(contact_weight))) {
     return bad("contact_weight", "must be finite and >= 0");
   }
+  if (!(contact_iou_drop >= 0 && contact_iou_drop <= 1)) {
+    return bad("contact_iou_drop", "must be in [0, 1]");
+  }
   if (threads < 0) return bad("threads", "must be >= 0");
   if (image_motion) {
     MOCAP_RETURN_IF_ERROR(image_motion_options.Validate().WithContext("track: image motion"));
@@ -502,6 +505,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
           q = r->q;
         }
       }
+      bool scored = false;  // s holds q's agreement
       // Floor contacts: a foot flat on the floor and nearly still (its heel and ball points
       // both), found on this solution, is held to the floor at the place its contact began (no
       // sliding), and the frame solved again from here with those anchors. A heel strike or a
@@ -557,12 +561,46 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
           again.outer_iterations = std::max(1, refine.outer_iterations - 1);
           auto r2 = refiner->Refine(q, data, again);
           if (!r2.ok()) return r2.status().WithContext("track: frame " + std::to_string(fr.frame));
+          s = overlap(f, r2->q);
+          // Feet held on the floor against the images: the held solve agrees clearly less with
+          // the silhouettes than the free one, as when the floor plane is off or the model's
+          // soles do not sit where the images put the feet. Each held foot is then raised or
+          // lowered, for the rest of its contact, to the mean height the free solve gives its
+          // held points (all by the same amount, so that the foot keeps its pitch and its ankle
+          // does not swing along the floor), still at the place the contact began along the
+          // floor (no sliding), and the frame is solved again.
+          if (options.contact_iou_drop > 0 &&
+              s.mean_iou < overlap(f, q).mean_iou - options.contact_iou_drop) {
+            std::map<int, std::pair<double, int>> side_shift;  // side -> (sum, count)
+            for (const auto& [i, at] : held) {
+              const Eigen::Vector3d p = V.row(feet[i].vertex).transpose();
+              auto& [sum, count] = side_shift[feet[i].side];
+              sum += floor_n.dot(p) - floor_n.dot(at);
+              ++count;
+            }
+            data.anchors.clear();
+            for (auto& [i, at] : held) {
+              const auto& [sum, count] = side_shift[feet[i].side];
+              at += (sum / count) * floor_n;
+              for (const Eigen::Vector3d& dir : {floor_n, t1, t2}) {
+                data.anchors.push_back({feet[i].vertex, dir, dir.dot(at)});
+              }
+            }
+            auto r3 = refiner->Refine(q, data, again);
+            if (!r3.ok()) {
+              return r3.status().WithContext("track: frame " + std::to_string(fr.frame));
+            }
+            r2 = std::move(r3);
+            s = overlap(f, r2->q);
+            fr.held_off_floor = true;
+          }
           r = std::move(r2);
           q = r->q;
           frame_anchors[k] = data.anchors;
+          scored = true;
         }
       }
-      s = overlap(f, q);
+      if (!scored) s = overlap(f, q);
       if (options.rescue_passes > 0 && poor_agreement(k, s)) {
         PoseRefineOptions longer = refine;
         longer.outer_iterations = options.rescue_passes;

@@ -138,6 +138,23 @@ struct TrackStageOptions {
   // held point 1 cm off costs as much as a 30 cm mean residual of a data term, so contacts act
   // as constraints.
   double contact_weight = 1000.0;
+  // A frame whose solve with its feet held on the floor agrees with the silhouettes (mean IoU) by
+  // more than this less than its solve without them holds each of those feet, for the rest of
+  // its contact, at the mean height the free solve gives its points instead (all raised or
+  // lowered by the same amount, so the foot keeps its pitch), still at the place the contact
+  // began along the floor; in [0, 1], 0 = never; default 0.01. A floor plane that is off, or a
+  // model whose soles do not sit where the images put the feet, otherwise pulls the body to the
+  // plane against the data: track_stage_test's floor given 15 mm low put a standing subject's
+  // pelvis 13.0 mm low, 2.4 mm with this. Resumed tracking on the accuracy benchmark (the 11
+  // cases of seed 1 and the 8 of 12_03 with seeds 2 and 3): MPJPE summed 469.9 -> 473.0 mm, the
+  // difference from arm losses far from any raised foot (MakeHuman-with-a-target 131_01 frames
+  // 170-179, four views with seeds 1 and 2: the tracking takes another path); the feet slid no
+  // more (largest slides 0.4 / 2.3 / 2.4 mm -> 0.6 / 2.0 / 2.9 on MakeHuman 12_03, 131_01 and with
+  // a target 02_02); the clean MakeHuman 131_01 capture's largest slide 11.2 -> 8.9 mm and its
+  // last frame's IoU 0.875 -> 0.910 (a stance whose held feet dragged the body). Holding each
+  // point at its own free height instead tilted feet and slid them up to 7.9 mm; letting such
+  // contacts go left too few held in a walk.
+  double contact_iou_drop = 0.01;
   // The survey's image-motion constraint (recon/track/image_motion.h): after a frame's solve,
   // brightness constancy of the body's pixels between the previous frame's images and this
   // one's, and one more pass with it (weight: refine.image_motion_weight); default off.
@@ -180,6 +197,9 @@ struct TrackFrameReport {
   // higher IoU.
   bool limbs_searched = false;
   bool limbs_moved = false;
+  // Its feet were held, but holding them on the floor agreed less with the silhouettes than the
+  // free solve (contact_iou_drop): they were held at the height the images give them instead.
+  bool held_off_floor = false;
   // The frame before was lost (or had no hull): the pose tracked on from it and the global fit
   // were both found, and the better kept.
   bool reinitialised = false;

@@ -278,6 +278,95 @@ TEST(TrackStageTest, AFootStillInTheAirIsNotHeldToTheFloor) {
   EXPECT_LE(acc.mpjpe, 0.030);
 }
 
+// A subject standing still, tracked against a floor plane that capture.json puts 15 mm below the
+// real one (the fit sees the right floor): both feet rest and are held, and holding them on the
+// given floor pulls the body down, against the silhouettes. Such feet are held where the images
+// put them instead (contact_iou_drop), still held, and the body stays there; with the guard off,
+// the same contacts drag it down, which shows that the test can fail.
+TEST(TrackStageTest, FeetHeldAgainstTheImagesAreRaisedToThem) {
+  const Skeleton sk = MakeCanonicalSkeleton();
+  const std::vector<Eigen::VectorXd> poses(20, Eigen::VectorXd::Zero(sk.num_dofs()));
+  const fs::path dir = ScratchDir("track_stage_test_floor_off");
+  fs::remove_all(dir);
+  SynthOptions so;
+  so.out_dir = dir;
+  so.poses = poses;
+  so.EnableRealism();
+  so.write_truth_meshes = false;
+  auto synth = WriteSyntheticCapture(so);
+  ASSERT_TRUE(synth.ok()) << synth.status().ToString();
+  auto capture = Capture::Open(dir);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  auto fit = FitFourFrames(*capture, dir);
+  ASSERT_TRUE(fit.ok()) << fit.status().ToString();
+  std::vector<std::pair<int, Eigen::VectorXd>> initial;
+  for (const FitFrameReport& f : fit->frames) initial.emplace_back(f.frame, f.q);
+  {
+    std::ifstream in(dir / "capture.json");
+    json j = json::parse(in);
+    j["floor"] = {0.0, 0.0, 1.0, 0.015};  // z = -0.015
+    std::ofstream(dir / "capture.json") << j.dump(1);
+  }
+  auto lowered = Capture::Open(dir);
+  ASSERT_TRUE(lowered.ok()) << lowered.status().ToString();
+  ASSERT_NEAR(lowered->floor_plane()[3], 0.015, 1e-12);
+  // The pelvis's mean height error (m, estimate minus truth), the frames with feet held, and
+  // those where holding them on the floor was given up for the height the images give them
+  // (once a contact, which keeps that height to its end).
+  auto run = [&](const Capture& c, double contact_iou_drop, double* pelvis_dz, int* held,
+                 int* off_floor, double* slide) {
+    TrackStageOptions to;
+    to.contact_iou_drop = contact_iou_drop;
+    auto track = RunTrack(c, fit->body, initial, to);
+    ASSERT_TRUE(track.ok()) << track.status().ToString();
+    std::ifstream in(dir / "truth" / "joints.json");
+    const json truth = json::parse(in);
+    const CanonicalJointMap map = IdentityCanonicalMap(fit->body.skeleton);
+    const int pelvis = static_cast<int>(std::find(map.names.begin(), map.names.end(), "pelvis") -
+                                        map.names.begin());
+    ASSERT_LT(pelvis, static_cast<int>(map.names.size()));
+    *pelvis_dz = 0;
+    *held = *off_floor = 0;
+    for (const TrackFrameReport& fr : track->frames) {
+      const Points3 est = CanonicalJointPositions(map, fit->body.skeleton,
+                                                  ForwardKinematics(fit->body.skeleton, fr.q));
+      *pelvis_dz += est(pelvis, 2) - truth["frames"][fr.frame]["joints"][pelvis][2].get<double>();
+      *held += fr.contacts.empty() ? 0 : 1;
+      *off_floor += fr.held_off_floor ? 1 : 0;
+    }
+    *pelvis_dz /= static_cast<double>(track->frames.size());
+    *slide = Measure(dir, fit->body, *track).slide_max;
+    std::printf(
+        "floor z = %.3f, contact_iou_drop %.2f: pelvis %.1f mm off in height, %d frames "
+        "held, %d raised or lowered off the floor\n",
+        -c.floor_plane()[3], contact_iou_drop, 1000 * *pelvis_dz, *held, *off_floor);
+  };
+  // On the right floor the resting feet are held on it (measured: 19 of 20 frames, none off the
+  // floor, the pelvis 0.3 mm off).
+  double dz_right = 0, slide_right = 0;
+  int held_right = 0, off_floor_right = 0;
+  run(*capture, TrackStageOptions().contact_iou_drop, &dz_right, &held_right, &off_floor_right,
+      &slide_right);
+  EXPECT_GE(held_right, 15);
+  EXPECT_LE(off_floor_right, 2);
+  EXPECT_LE(std::abs(dz_right), 0.006);
+  // On the low floor, measured: without the guard 19 frames held on it and the pelvis 13.0 mm
+  // low; with it 19 held, 2 of them raised to the images, the pelvis 2.4 mm low.
+  double dz_guarded = 0, dz_unguarded = 0, slide_guarded = 0, slide_unguarded = 0;
+  int held_guarded = 0, held_unguarded = 0, off_floor_guarded = 0, off_floor_unguarded = 0;
+  run(*lowered, TrackStageOptions().contact_iou_drop, &dz_guarded, &held_guarded,
+      &off_floor_guarded, &slide_guarded);
+  run(*lowered, 0.0, &dz_unguarded, &held_unguarded, &off_floor_unguarded, &slide_unguarded);
+  EXPECT_GE(held_unguarded, 10) << "the feet are not held without the guard: nothing tested";
+  EXPECT_EQ(off_floor_unguarded, 0);
+  EXPECT_LE(dz_unguarded, -0.006) << "held feet did not drag the body down: nothing tested";
+  EXPECT_GE(held_guarded, 15);      // still held,
+  EXPECT_LE(slide_guarded, 0.010);  // and not sliding
+  EXPECT_GE(off_floor_guarded, 1);
+  EXPECT_GE(dz_guarded, dz_unguarded + 0.004);
+  EXPECT_LE(std::abs(dz_guarded), 0.006);
+}
+
 // The MakeHuman body (another mesh and rig than the template's) walking CMU clip 12_03 from
 // `first_frame`: a real walk, whose feet rest on the floor (the procedural walk's feet slide, so
 // contacts are rare there). `target`: a MakeHuman shape target applied, or none.
