@@ -781,6 +781,11 @@ TEST(TrackStageTest, BadOptionsAndPosesAreClearErrors) {
   o.contact_lift = 0;
   EXPECT_NE(o.Validate().message().find("contact_lift"), std::string::npos);
   o = TrackStageOptions();
+  o.contact_iou_drop = 1.5;
+  EXPECT_NE(o.Validate().message().find("contact_iou_drop"), std::string::npos);
+  o.contact_iou_drop = -0.01;
+  EXPECT_NE(o.Validate().message().find("contact_iou_drop"), std::string::npos);
+  o = TrackStageOptions();
   o.boundary_stride = 0;
   EXPECT_NE(o.Validate().message().find("boundary_stride"), std::string::npos);
   o = TrackStageOptions();
