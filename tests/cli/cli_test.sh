@@ -103,5 +103,9 @@ check "run names the missing folder" grep -q "nowhere" "$scratch/run3.out"
 check "run with lost-iou above the re-key threshold exits non-zero" test $? -ne 0
 check "run names the option" grep -q "lost_iou" "$scratch/run4.out"
 check "run with a bad option writes nothing" test ! -e "$scratch/run4"
+"$mocap" run "$scratch/fitcap" --out "$scratch/run5" --contact-iou-drop 1.5 > "$scratch/run5.out" 2>&1
+check "run with contact-iou-drop above 1 exits non-zero" test $? -ne 0
+check "run names the contact option" grep -q "contact-iou-drop" "$scratch/run5.out"
+check "run with a bad contact option writes nothing" test ! -e "$scratch/run5"
 
 exit $fail

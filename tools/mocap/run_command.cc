@@ -101,6 +101,12 @@ void AddRunCommand(CLI::App& app, Context& context) {
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   cmd->add_flag("--no-contacts", *no_contacts, "do not hold feet to the floor");
+  cmd->add_option("--contact-iou-drop", opts->track.contact_iou_drop,
+                  "a foot whose hold on the floor lowers the mean silhouette IoU by more than "
+                  "this is held at the height the images give it instead (0: always on the "
+                  "floor)")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
   cmd->add_flag("--no-limb-search", *no_limb_search,
                 "do not search each arm and leg on its own after a pose from nothing at the "
                 "fit frames");
