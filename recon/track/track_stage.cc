@@ -548,10 +548,17 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
         }
         held = std::move(now_held);
         if (!held.empty() && options.contact_weight > 0) {
-          for (const auto& [i, at] : held) {
-            for (const Eigen::Vector3d& dir : {floor_n, t1, t2}) {
-              data.anchors.push_back({feet[i].vertex, dir, dir.dot(at)});
+          // Each held point anchored at its place: across the floor and along its two axes.
+          auto anchor_held = [&] {
+            data.anchors.clear();
+            for (const auto& [i, at] : held) {
+              for (const Eigen::Vector3d& dir : {floor_n, t1, t2}) {
+                data.anchors.push_back({feet[i].vertex, dir, dir.dot(at)});
+              }
             }
+          };
+          anchor_held();
+          for (const auto& [i, at] : held) {
             if (std::find(fr.contacts.begin(), fr.contacts.end(), feet[i].joint) ==
                 fr.contacts.end()) {
               fr.contacts.push_back(feet[i].joint);
@@ -578,14 +585,11 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
               sum += floor_n.dot(p) - floor_n.dot(at);
               ++count;
             }
-            data.anchors.clear();
             for (auto& [i, at] : held) {
               const auto& [sum, count] = side_shift[feet[i].side];
               at += (sum / count) * floor_n;
-              for (const Eigen::Vector3d& dir : {floor_n, t1, t2}) {
-                data.anchors.push_back({feet[i].vertex, dir, dir.dot(at)});
-              }
             }
+            anchor_held();
             auto r3 = refiner->Refine(q, data, again);
             if (!r3.ok()) {
               return r3.status().WithContext("track: frame " + std::to_string(fr.frame));
