@@ -250,9 +250,10 @@ BENCHMARK(BM_KeyFramePose)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterat
 // Tracking's per-frame solve (the track stage's refine options: one thread, two short passes,
 // the temporal term): the subject in 10 frames of the built-in motion, each solved from the
 // pose of the frame before it as the prediction, against its hull at the track stage's cells
-// and its silhouettes at the track stage's boundary stride. Counters: solve_ms, a frame;
-// error_mm, the mean joint error of the solved poses against the truth (a check that a faster
-// solve still finds the poses).
+// and its silhouettes at the track stage's boundary stride. Counters: solve_ms, a frame, and of
+// it correspondences_ms (the searches) and solver_ms (Ceres); solver_iterations, a frame (both
+// passes); error_mm, the mean joint error of the solved poses against the truth (a check that a
+// faster solve still finds the poses).
 void BM_TrackedFrameSolve(benchmark::State& state) {
   struct TrackScene {
     std::vector<HullResult> hulls;
@@ -295,8 +296,8 @@ void BM_TrackedFrameSolve(benchmark::State& state) {
   if (!refiner.ok()) Die(refiner.status());
   const PoseRefineOptions options = TrackStageOptions().refine;
   const int n = static_cast<int>(scene->hulls.size());
-  double error = 0, seconds = 0;
-  int solves = 0;
+  double error = 0, seconds = 0, correspondences = 0, solver = 0;
+  int solves = 0, iterations = 0;
   for (auto _ : state) {
     error = 0;
     for (int k = 0; k < n; ++k) {
@@ -308,12 +309,18 @@ void BM_TrackedFrameSolve(benchmark::State& state) {
       seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
       ++solves;
       if (!r.ok()) Die(r.status());
+      correspondences += r->correspondence_seconds;
+      solver += r->solver_seconds;
+      iterations += r->solver_iterations;
       const Points3 a = ForwardKinematics(f.subject.skeleton, r->q).JointPositions();
       const Points3 b = ForwardKinematics(f.subject.skeleton, scene->truth[k]).JointPositions();
       error += (a - b).rowwise().norm().mean() / n;
     }
   }
   state.counters["solve_ms"] = 1000 * seconds / std::max(1, solves);
+  state.counters["correspondences_ms"] = 1000 * correspondences / std::max(1, solves);
+  state.counters["solver_ms"] = 1000 * solver / std::max(1, solves);
+  state.counters["solver_iterations"] = static_cast<double>(iterations) / std::max(1, solves);
   state.counters["error_mm"] = 1000 * error;
 }
 BENCHMARK(BM_TrackedFrameSolve)->Unit(benchmark::kMillisecond)->UseRealTime();
