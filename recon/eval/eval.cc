@@ -576,6 +576,60 @@ Status EvaluateFootSliding(const JointsFile& result, const std::optional<Track>&
 
 Json OptionalNumber(const std::optional<double>& v) { return v ? Json(*v) : Json(nullptr); }
 
+// EvalReport::joint_body_offset_mm and mpjpe_body_offset_removed_mm, from the compared frames'
+// estimated and true joints (rows in report->joint_names order, metres).
+void BodyFrameOffsets(const std::vector<Points3>& est, const std::vector<Points3>& tru,
+                      EvalReport* report) {
+  const std::vector<std::string>& names = report->joint_names;
+  auto index = [&](const char* n) {
+    const auto it = std::find(names.begin(), names.end(), n);
+    return it == names.end() ? -1 : static_cast<int>(it - names.begin());
+  };
+  const int pelvis = index("pelvis"), left = index("left_hip"), right = index("right_hip"),
+            neck = index("neck");
+  if (pelvis < 0 || left < 0 || right < 0 || neck < 0) {
+    report->notes.push_back(
+        "body-frame offsets are absent: the joints lack pelvis, left_hip, right_hip or neck");
+    return;
+  }
+  const int nf = static_cast<int>(tru.size());
+  const int nj = static_cast<int>(names.size());
+  // Rows: the body's right, forward and up axes in the world.
+  std::vector<Mat3> axes(nf);
+  for (int k = 0; k < nf; ++k) {
+    const Points3& t = tru[k];
+    Vec3 x = (t.row(right) - t.row(left)).transpose();
+    Vec3 z = (t.row(neck) - t.row(pelvis)).transpose();
+    if (!(x.norm() > 1e-9)) {
+      report->notes.push_back("body-frame offsets are absent: the truth's hips coincide in frame " +
+                              std::to_string(report->per_frame[k].index));
+      return;
+    }
+    x.normalize();
+    z -= x.dot(z) * x;
+    if (!(z.norm() > 1e-9)) {
+      report->notes.push_back(
+          "body-frame offsets are absent: the truth's trunk lies along its hips in frame " +
+          std::to_string(report->per_frame[k].index));
+      return;
+    }
+    z.normalize();
+    axes[k].row(0) = x.transpose();
+    axes[k].row(1) = z.cross(x).transpose();
+    axes[k].row(2) = z.transpose();
+  }
+  Points3 offset = Points3::Zero(nj, 3);
+  for (int k = 0; k < nf; ++k) {
+    offset += (est[k] - tru[k]) * axes[k].transpose() / nf;
+  }
+  double sum = 0;
+  for (int k = 0; k < nf; ++k) {
+    sum += MeanRowNorm((est[k] - tru[k]) * axes[k].transpose() - offset);
+  }
+  report->joint_body_offset_mm = 1000.0 * offset;
+  report->mpjpe_body_offset_removed_mm = 1000.0 * sum / nf;
+}
+
 Json PointJson(const Points3& p, int row) { return {p(row, 0), p(row, 1), p(row, 2)}; }
 
 std::string Fixed(double v, int decimals) {
@@ -798,6 +852,7 @@ Result<EvalReport> EvaluateResult(const fs::path& result_dir, const fs::path& tr
     report.per_frame[k].offset_removed_mm = 1000.0 * removed;
   }
   report.mpjpe_offset_removed_mm = 1000.0 * sum_removed / nf;
+  BodyFrameOffsets(est, tru, &report);
   // The worst second: a sliding window of the result's fps in compared frames.
   {
     const int w = std::clamp(static_cast<int>(std::lround(std::min(result.fps, 1e6))), 1, nf);
@@ -860,6 +915,10 @@ Status WriteEvalJson(const EvalReport& r, const fs::path& path) {
     per_joint[r.joint_names[j]] = {
         {"mpjpe_mm", r.joint_mpjpe_mm[j]},
         {"mean_offset_mm", PointJson(r.joint_offset_mm, static_cast<int>(j))}};
+    if (r.joint_body_offset_mm) {
+      per_joint[r.joint_names[j]]["mean_body_offset_mm"] =
+          PointJson(*r.joint_body_offset_mm, static_cast<int>(j));
+    }
   }
   Json angles = nullptr;
   if (r.joint_angles) {
@@ -923,6 +982,7 @@ Status WriteEvalJson(const EvalReport& r, const fs::path& path) {
                   {"mpjpe_mm", r.mpjpe_mm},
                   {"mpjpe_valid_mm", r.mpjpe_valid_mm},
                   {"mpjpe_offset_removed_mm", r.mpjpe_offset_removed_mm},
+                  {"mpjpe_body_offset_removed_mm", OptionalNumber(r.mpjpe_body_offset_removed_mm)},
                   {"pa_mpjpe_mm", r.pa_mpjpe_mm},
                   {"worst_frame", {{"index", r.worst_frame}, {"mpjpe_mm", r.worst_frame_mpjpe_mm}}},
                   {"worst_second",
@@ -952,6 +1012,9 @@ std::string FormatEvalReport(const EvalReport& r) {
                     " valid off by > " + Fixed(r.off_threshold_mm, 0) + " mm");
   line("MPJPE", Fixed(r.mpjpe_mm, 1) + " mm (valid frames " + Fixed(r.mpjpe_valid_mm, 1) + ")");
   line("offset removed", Fixed(r.mpjpe_offset_removed_mm, 1) + " mm");
+  line("body offset rm.", r.mpjpe_body_offset_removed_mm
+                              ? Fixed(*r.mpjpe_body_offset_removed_mm, 1) + " mm"
+                              : std::string("-"));
   line("PA-MPJPE", Fixed(r.pa_mpjpe_mm, 1) + " mm");
   line("worst frame",
        std::to_string(r.worst_frame) + ": " + Fixed(r.worst_frame_mpjpe_mm, 1) + " mm");
@@ -989,7 +1052,8 @@ std::string FormatEvalReport(const EvalReport& r) {
   }
   s << "\n"
     << std::left << std::setw(16) << "joint" << std::right << std::setw(10) << "MPJPE mm"
-    << std::setw(26) << "mean offset x y z mm" << std::setw(11) << "angle deg"
+    << std::setw(26) << "mean offset x y z mm" << std::setw(32) << "body offset right fwd up mm"
+    << std::setw(11) << "angle deg"
     << "\n";
   for (size_t j = 0; j < r.joint_names.size(); ++j) {
     const int row = static_cast<int>(j);
@@ -997,8 +1061,15 @@ std::string FormatEvalReport(const EvalReport& r) {
     s << std::left << std::setw(16) << r.joint_names[j] << std::right << std::setw(10)
       << Fixed(r.joint_mpjpe_mm[j], 1) << std::setw(10) << Fixed(r.joint_offset_mm(row, 0), 1)
       << std::setw(8) << Fixed(r.joint_offset_mm(row, 1), 1) << std::setw(8)
-      << Fixed(r.joint_offset_mm(row, 2), 1) << std::setw(11)
-      << (a == angle_of.end() ? std::string("-") : Fixed(a->second, 2)) << "\n";
+      << Fixed(r.joint_offset_mm(row, 2), 1);
+    if (r.joint_body_offset_mm) {
+      const Points3& b = *r.joint_body_offset_mm;
+      s << std::setw(16) << Fixed(b(row, 0), 1) << std::setw(8) << Fixed(b(row, 1), 1)
+        << std::setw(8) << Fixed(b(row, 2), 1);
+    } else {
+      s << std::setw(32) << "-";
+    }
+    s << std::setw(11) << (a == angle_of.end() ? std::string("-") : Fixed(a->second, 2)) << "\n";
   }
   if (r.silhouettes) {
     s << "\n"

@@ -87,8 +87,17 @@ struct EvalReport {
   double pa_mpjpe_mm = 0;              // after a per-frame similarity alignment
   std::vector<double> joint_mpjpe_mm;  // per joint_names: mean error over the frames
   Points3 joint_offset_mm;             // #joint_names by 3: mean (estimate - truth) (mm)
-  int worst_frame = -1;                // index of the frame with the largest MPJPE
-  double worst_frame_mpjpe_mm = 0;     // its MPJPE
+  // The same in the truth's body frame: per frame, axes towards the subject's right (from the
+  // left hip to the right), up its trunk (pelvis to neck, square to the first) and forward (the
+  // third, up x right), so that a joint placed differently in the body (a rig's convention, a
+  // personalised skeleton's proportions) shows as one offset whichever way the subject faces;
+  // #joint_names by 3, mm (right, forward, up). And the MPJPE after removing each joint's body-
+  // frame offset, turned into each frame: what is left is pose error. Both absent when the
+  // joints lack pelvis, left_hip, right_hip or neck, or a frame's hips or trunk have no length.
+  std::optional<Points3> joint_body_offset_mm;
+  std::optional<double> mpjpe_body_offset_removed_mm;
+  int worst_frame = -1;             // index of the frame with the largest MPJPE
+  double worst_frame_mpjpe_mm = 0;  // its MPJPE
   // Each compared frame, in the result's order: where in a capture the error lies.
   struct Frame {
     int index = 0;                 // capture frame number

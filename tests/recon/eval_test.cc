@@ -206,6 +206,45 @@ TEST_F(Eval, AConstantOffsetOnOneJointIsRemovedByTheOffsetMetric) {
   EXPECT_FALSE(r->notes.empty());
 }
 
+// A joint placed differently in the body (here the head, 20 mm towards the subject's right)
+// while the subject turns (60 degrees a frame about the vertical): the world-frame mean offset
+// of the turning error is near zero and removes nothing, the body-frame one removes all of it.
+TEST_F(Eval, ABodyFrameOffsetIsRemovedWhicheverWayTheSubjectFaces) {
+  JointsFile turned = truth();
+  JointsFile result = truth();
+  const int head = CanonicalIndex("head");
+  const int left_hip = CanonicalIndex("left_hip"), right_hip = CanonicalIndex("right_hip");
+  for (size_t k = 0; k < turned.frames.size(); ++k) {
+    const Mat3 R = AxisAngle(Vec3::UnitZ(), Deg(60.0 * static_cast<double>(k)));
+    Points3& t = turned.frames[k].joints;
+    for (int j = 0; j < t.rows(); ++j) t.row(j) = (R * t.row(j).transpose()).transpose();
+    result.frames[k].joints = t;
+    const Vec3 right = (t.row(right_hip) - t.row(left_hip)).transpose().normalized();
+    result.frames[k].joints.row(head) += 0.020 * right.transpose();
+  }
+  const fs::path truth_dir = testing::ScratchDir("eval_turned_truth");
+  ASSERT_TRUE(WriteJointsJson(turned, truth_dir / "joints.json").ok());
+  const fs::path dir = MakeResult("eval_body_offset", result, nullptr, false, false);
+  auto r = EvaluateResult(dir, truth_dir);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  const int nj = static_cast<int>(CanonicalJointNames().size());
+  EXPECT_NEAR(r->mpjpe_mm, 20.0 / nj, 1e-6);
+  // Six frames a full turn apart: the world-frame offsets cancel, and the error stays.
+  EXPECT_GT(r->mpjpe_offset_removed_mm, 0.9 * 20.0 / nj);
+  ASSERT_TRUE(r->mpjpe_body_offset_removed_mm.has_value());
+  EXPECT_LT(*r->mpjpe_body_offset_removed_mm, 1e-6);
+  ASSERT_TRUE(r->joint_body_offset_mm.has_value());
+  EXPECT_NEAR((*r->joint_body_offset_mm)(head, 0), 20.0, 1e-6);  // right
+  EXPECT_NEAR((*r->joint_body_offset_mm)(head, 1), 0.0, 1e-6);   // forward
+  EXPECT_NEAR((*r->joint_body_offset_mm)(head, 2), 0.0, 1e-6);   // up
+  EXPECT_NEAR(r->joint_body_offset_mm->row(left_hip).norm(), 0.0, 1e-6);
+  // Written to eval.json per joint and overall.
+  ASSERT_TRUE(WriteEvalJson(*r, dir / "eval.json").ok());
+  const Json j = ReadJson(dir / "eval.json");
+  EXPECT_NEAR(j["per_joint"]["head"]["mean_body_offset_mm"][0].get<double>(), 20.0, 1e-6);
+  EXPECT_LT(j["mpjpe_body_offset_removed_mm"].get<double>(), 1e-6);
+}
+
 TEST_F(Eval, ASimilarityOfAllJointsLeavesNoProcrustesError) {
   JointsFile result = truth();
   const Mat3 R = AxisAngle(Vec3(0.2, 0.3, 1.0).normalized(), Deg(30));

@@ -156,7 +156,7 @@ python3 - "$out" "${cases[@]}" <<'EOF'
 import json, re, sys
 out, cases = sys.argv[1], sys.argv[2:]
 rows = []
-print(f"{'case':38s} {'frames':>6s} {'MPJPE':>6s} {'off-free':>8s} {'PA':>6s} {'worst':>6s} "
+print(f"{'case':38s} {'frames':>6s} {'MPJPE':>6s} {'off-free':>8s} {'body-off':>8s} {'PA':>6s} {'worst':>6s} "
       f"{'w-sec':>6s} {'valid':>6s} {'off>100':>7s} {'slide':>6s} {'contacts':>8s} {'surf':>5s} {'p95':>5s} "
       f"{'fps':>5s}")
 for name in cases:
@@ -169,6 +169,7 @@ for name in cases:
         "frames": fr["compared"],
         "mpjpe_mm": e["mpjpe_mm"],
         "offset_free_mm": e["mpjpe_offset_removed_mm"],
+        "body_offset_free_mm": e.get("mpjpe_body_offset_removed_mm"),
         "pa_mpjpe_mm": e["pa_mpjpe_mm"],
         "worst_frame_mm": e["worst_frame"]["mpjpe_mm"] if isinstance(e["worst_frame"], dict) else None,
         "worst_second_mm": e["worst_second"]["mpjpe_mm"] if e.get("worst_second") else None,
@@ -185,6 +186,7 @@ for name in cases:
     rows.append(row)
     fmt = lambda v, w, p=1: f"{v:{w}.{p}f}" if v is not None else f"{'-':>{w}s}"
     print(f"{name:38s} {row['frames']:6d} {fmt(row['mpjpe_mm'], 6)} {fmt(row['offset_free_mm'], 8)} "
+          f"{fmt(row['body_offset_free_mm'], 8)} "
           f"{fmt(row['pa_mpjpe_mm'], 6)} {fmt(row['worst_frame_mm'], 6)} "
           f"{fmt(row['worst_second_mm'], 6)} "
           f"{100 * row['valid_share']:5.1f}% {row['valid_off_100mm']:7d} "
