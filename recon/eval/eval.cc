@@ -424,7 +424,7 @@ Status EvaluateSilhouettes(const fs::path& result_dir, const fs::path& truth_dir
 }
 
 Status EvaluateSurface(const fs::path& result_dir, const fs::path& truth_dir, const Track& track,
-                       const std::set<int>& truth_indices, const EvalOptions& options,
+                       const std::set<int>& truth_indices, int up, const EvalOptions& options,
                        EvalReport* report) {
   const fs::path body_path = result_dir / "body.glb";
   const fs::path meshes_dir = truth_dir / "meshes";
@@ -445,10 +445,13 @@ Status EvaluateSurface(const fs::path& result_dir, const fs::path& truth_dir, co
   for (const TrackFrame* f : chosen) {
     const fs::path p = meshes_dir / (FrameName(f->index) + ".ply");
     MOCAP_ASSIGN_OR_RETURN(const TriMesh truth, ReadMesh(p));
-    const Status added = acc.Add(body.PosedMesh(f->q), truth);
+    const TriMesh posed = body.PosedMesh(f->q);
+    const Status added = acc.Add(posed, truth);
     if (!added.ok()) return added.WithContext(p.string());
     s.frames.push_back(f->index);
+    s.lowest_point_error_mm += 1000 * (posed.V.col(up).minCoeff() - truth.V.col(up).minCoeff());
   }
+  s.lowest_point_error_mm /= static_cast<double>(s.frames.size());
   const SurfaceDistance d = acc.Summary();
   s.mean_mm = 1000 * d.mean;
   s.p95_mm = 1000 * d.p95;
@@ -899,8 +902,8 @@ Result<EvalReport> EvaluateResult(const fs::path& result_dir, const fs::path& tr
       report.notes.push_back("silhouettes are absent: skipped (iou_frame_step 0)");
     }
     if (options.iou_frame_step > 0) {
-      MOCAP_RETURN_IF_ERROR(
-          EvaluateSurface(result_dir, report.truth_dir, *track, truth_indices, options, &report));
+      MOCAP_RETURN_IF_ERROR(EvaluateSurface(result_dir, report.truth_dir, *track, truth_indices,
+                                            UpAxis(result.up), options, &report));
     } else {
       report.notes.push_back("surface is absent: skipped (iou_frame_step 0)");
     }
@@ -949,7 +952,8 @@ Status WriteEvalJson(const EvalReport& r, const fs::path& path) {
                {"p95_mm", r.surface->p95_mm},
                {"max_mm", r.surface->max_mm},
                {"model_to_truth_mean_mm", r.surface->model_to_truth_mean_mm},
-               {"truth_to_model_mean_mm", r.surface->truth_to_model_mean_mm}};
+               {"truth_to_model_mean_mm", r.surface->truth_to_model_mean_mm},
+               {"lowest_point_error_mm", r.surface->lowest_point_error_mm}};
   }
   Json sliding = nullptr;
   if (r.foot_sliding) {
@@ -1034,7 +1038,8 @@ std::string FormatEvalReport(const EvalReport& r) {
                              : std::string("-"));
   line("surface", r.surface ? "mean " + Fixed(r.surface->mean_mm, 1) + " mm, p95 " +
                                   Fixed(r.surface->p95_mm, 1) + " mm, max " +
-                                  Fixed(r.surface->max_mm, 1) + " mm (" +
+                                  Fixed(r.surface->max_mm, 1) + " mm, lowest point " +
+                                  Fixed(r.surface->lowest_point_error_mm, 1) + " mm (" +
                                   std::to_string(r.surface->frames.size()) + " frames)"
                             : std::string("-"));
   line("foot sliding", r.foot_sliding

@@ -139,6 +139,9 @@ struct EvalReport {
     double max_mm = 0;                  // largest distance of any vertex of either surface
     double model_to_truth_mean_mm = 0;  // the model's surface to the truth's
     double truth_to_model_mean_mm = 0;  // the truth's surface to the model's
+    // Mean over the frames of the model's lowest point less the truth's, along the up axis
+    // (mm): positive where the personalised body stands above where the subject's soles are.
+    double lowest_point_error_mm = 0;
   };
   std::optional<Surface> surface;
 

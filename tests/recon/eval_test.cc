@@ -178,6 +178,7 @@ TEST_F(Eval, TheTruthItselfScoresZero) {
   EXPECT_EQ(r->surface->frames.size(), static_cast<size_t>(kFrames));
   EXPECT_LT(r->surface->max_mm, 0.01);
   EXPECT_LT(r->surface->mean_mm, 0.01);
+  EXPECT_LT(std::abs(r->surface->lowest_point_error_mm), 0.01);
 }
 
 TEST_F(Eval, AConstantOffsetOnOneJointIsRemovedByTheOffsetMetric) {
@@ -381,6 +382,23 @@ TEST_F(Eval, JointAnglesAreAbsentForAnotherSkeleton) {
   EXPECT_TRUE(noted);
 }
 
+// The body posed 20 mm higher than the truth in every frame: its lowest point (a sole) is 20 mm
+// above the truth's, which the surface distance alone does not say.
+TEST_F(Eval, ARaisedBodyShowsAsItsLowestPointsError) {
+  std::vector<TrackEntry> track = TrueTrack();
+  for (TrackEntry& e : track) e.q[2] += 0.020;  // the root's height
+  const fs::path dir = MakeResult("eval_raised", truth(), &track);
+  EvalOptions o;
+  o.iou_frame_step = 2;
+  auto r = EvaluateResult(dir, capture(), o);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_TRUE(r->surface.has_value());
+  EXPECT_NEAR(r->surface->lowest_point_error_mm, 20.0, 0.01);  // body.glb holds floats
+  ASSERT_TRUE(WriteEvalJson(*r, dir / "eval.json").ok());
+  EXPECT_NEAR(ReadJson(dir / "eval.json")["surface"]["lowest_point_error_mm"].get<double>(), 20.0,
+              0.01);
+}
+
 TEST_F(Eval, SilhouettesDropWhenThePoseIsOff) {
   std::vector<TrackEntry> track = TrueTrack();
   for (TrackEntry& e : track) e.q[0] += 0.15;  // 15 cm sideways: about half a body width
@@ -402,7 +420,8 @@ TEST_F(Eval, SilhouettesDropWhenThePoseIsOff) {
   ASSERT_TRUE(r->surface.has_value());
   EXPECT_EQ(r->surface->frames, (std::vector<int>{0, 2, 4}));
   EXPECT_GT(r->surface->mean_mm, 20.0);
-  EXPECT_LE(r->surface->max_mm, 150.0 + 1e-3);  // body.glb holds floats
+  EXPECT_LE(r->surface->max_mm, 150.0 + 1e-3);                   // body.glb holds floats
+  EXPECT_LT(std::abs(r->surface->lowest_point_error_mm), 0.01);  // moved sideways only
   EXPECT_LE(r->surface->mean_mm, r->surface->p95_mm);
   EXPECT_LE(r->surface->p95_mm, r->surface->max_mm);
   o.iou_frame_step = 0;
