@@ -633,6 +633,63 @@ void BodyFrameOffsets(const std::vector<Points3>& est, const std::vector<Points3
   report->mpjpe_body_offset_removed_mm = 1000.0 * sum / nf;
 }
 
+// EvalReport::stance_sliding, from the compared frames (capture indices `indices`, the result's
+// `fps`, the world's `up` axis).
+void StanceSliding(const std::vector<Points3>& est, const std::vector<Points3>& tru,
+                   const std::vector<int>& indices, double fps, int up, const EvalOptions& options,
+                   EvalReport* report) {
+  const int nf = static_cast<int>(tru.size());
+  EvalReport::FootSliding s;
+  s.contacts_from = "truth";
+  double sum = 0, max = 0;
+  int count = 0;
+  for (const char* name : {"left_ankle", "left_toe", "right_ankle", "right_toe"}) {
+    const auto it = std::find(report->joint_names.begin(), report->joint_names.end(), name);
+    if (it == report->joint_names.end() || nf < 2) continue;
+    const int j = static_cast<int>(it - report->joint_names.begin());
+    std::vector<double> heights(nf);
+    for (int k = 0; k < nf; ++k) heights[k] = tru[k](j, up);
+    std::vector<double> sorted = heights;
+    const size_t p5 = sorted.size() / 20;
+    std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(p5), sorted.end());
+    const double low = sorted[p5];
+    int start = -1;
+    bool any = false;
+    for (int k = 1; k < nf; ++k) {
+      const int gap = indices[k] - indices[k - 1];
+      const double speed = (tru[k].row(j) - tru[k - 1].row(j)).norm() * fps / std::max(gap, 1);
+      const bool stance =
+          gap == 1 && heights[k] <= low + options.stance_band && speed <= options.contact_speed;
+      if (!stance) {
+        start = -1;
+        continue;
+      }
+      if (start < 0) {
+        start = k;
+        ++s.contacts;
+        ++s.contact_frames;
+        any = true;
+        continue;
+      }
+      ++s.contact_frames;
+      const Vec3 moved =
+          ((est[k].row(j) - est[start].row(j)) - (tru[k].row(j) - tru[start].row(j))).transpose();
+      const double d = Horizontal(moved, up).norm();
+      sum += d;
+      max = std::max(max, d);
+      ++count;
+    }
+    if (any) s.joints.push_back(name);
+  }
+  if (s.contact_frames == 0) {
+    report->notes.push_back("stance sliding is absent: the truth's feet never rest");
+    return;
+  }
+  s.mean_drift_mm = count > 0 ? 1000.0 * sum / count : 0.0;
+  s.max_drift_mm = 1000.0 * max;
+  report->stance_sliding = std::move(s);
+}
+
 Json PointJson(const Points3& p, int row) { return {p(row, 0), p(row, 1), p(row, 2)}; }
 
 std::string Fixed(double v, int decimals) {
@@ -659,6 +716,10 @@ Status EvalOptions::Validate() const {
   if (!(contact_speed >= 0) || !std::isfinite(contact_speed)) {
     return InvalidArgument("eval options: contact_speed " + FormatNumber(contact_speed) +
                            " m/s must be >= 0");
+  }
+  if (!(stance_band > 0) || !std::isfinite(stance_band)) {
+    return InvalidArgument("eval options: stance_band " + FormatNumber(stance_band) +
+                           " m must be positive");
   }
   return Status::Ok();
 }
@@ -856,6 +917,7 @@ Result<EvalReport> EvaluateResult(const fs::path& result_dir, const fs::path& tr
   }
   report.mpjpe_offset_removed_mm = 1000.0 * sum_removed / nf;
   BodyFrameOffsets(est, tru, &report);
+  StanceSliding(est, tru, indices, result.fps, UpAxis(result.up), options, &report);
   // The worst second: a sliding window of the result's fps in compared frames.
   {
     const int w = std::clamp(static_cast<int>(std::lround(std::min(result.fps, 1e6))), 1, nf);
@@ -964,6 +1026,14 @@ Status WriteEvalJson(const EvalReport& r, const fs::path& path) {
                {"mean_drift_mm", r.foot_sliding->mean_drift_mm},
                {"max_drift_mm", r.foot_sliding->max_drift_mm}};
   }
+  Json stance = nullptr;
+  if (r.stance_sliding) {
+    stance = {{"joints", r.stance_sliding->joints},
+              {"runs", r.stance_sliding->contacts},
+              {"frames", r.stance_sliding->contact_frames},
+              {"mean_drift_mm", r.stance_sliding->mean_drift_mm},
+              {"max_drift_mm", r.stance_sliding->max_drift_mm}};
+  }
   Json per_frame = Json::array();
   for (const EvalReport::Frame& f : r.per_frame) {
     per_frame.push_back({{"index", f.index},
@@ -1000,6 +1070,7 @@ Status WriteEvalJson(const EvalReport& r, const fs::path& path) {
                   {"silhouettes", silhouettes},
                   {"surface", surface},
                   {"foot_sliding", sliding},
+                  {"stance_sliding", stance},
                   {"notes", r.notes}};
   return WriteFileAtomically(path, j.dump(1) + "\n");
 }
@@ -1048,6 +1119,12 @@ std::string FormatEvalReport(const EvalReport& r) {
                                  std::to_string(r.foot_sliding->contact_frames) +
                                  " contact frames (" + r.foot_sliding->contacts_from + ")"
                            : std::string("-"));
+  line("stance sliding", r.stance_sliding
+                             ? "mean " + Fixed(r.stance_sliding->mean_drift_mm, 1) + " mm, max " +
+                                   Fixed(r.stance_sliding->max_drift_mm, 1) + " mm over " +
+                                   std::to_string(r.stance_sliding->contact_frames) +
+                                   " frames of the truth's feet at rest"
+                             : std::string("-"));
 
   std::map<std::string, double> angle_of;
   if (r.joint_angles) {

@@ -64,6 +64,9 @@ struct EvalOptions {
   double off_threshold = 0.1;    // a valid frame with a larger MPJPE counts as off (m); 0.1
   double contact_height = 0.04;  // contacts from the estimate: toe height at most this (m); 0.04
   double contact_speed = 0.15;   // and toe speed at most this (m/s); default 0.15
+  // Truth stance (stance_sliding): a foot joint at most this above its own low height (m), > 0;
+  // default 0.02.
+  double stance_band = 0.02;
 
   Status Validate() const;
 };
@@ -154,6 +157,14 @@ struct EvalReport {
     double max_drift_mm = 0;          // and max
   };
   std::optional<FootSliding> foot_sliding;
+  // Foot sliding where the subject's feet truly rest: runs of consecutive compared frames in
+  // which a truth foot joint (ankle, toe) is within EvalOptions::stance_band of its own low
+  // height (the 5th percentile over the frames) and slower than contact_speed. Per run, the
+  // estimate's horizontal drift from the run's first frame beyond the truth's own (a foot rolling
+  // onto its toes moves them a little): |(e_k - e_0) - (t_k - t_0)| along the floor. Unlike
+  // foot_sliding it does not depend on the result's own contacts. `joints` lists the foot joints
+  // with such runs; absent when there are none.
+  std::optional<FootSliding> stance_sliding;
 
   std::vector<std::string> notes;  // why a metric is absent, what was assumed
 };

@@ -246,6 +246,44 @@ TEST_F(Eval, ABodyFrameOffsetIsRemovedWhicheverWayTheSubjectFaces) {
   EXPECT_LT(j["mpjpe_body_offset_removed_mm"].get<double>(), 1e-6);
 }
 
+// The truth's feet rest through the clip: the ankles and the right toe still, the left toe
+// rolling forward 3 mm a frame. The estimate follows the rolling toe exactly and lets the right
+// toe slide 5 mm a frame from frame 2: only that slide counts, whatever the result's contacts.
+TEST_F(Eval, StanceSlidingIsMeasuredWhereTheTruthsFeetRest) {
+  JointsFile resting = truth();
+  const int left_ankle = CanonicalIndex("left_ankle"), right_ankle = CanonicalIndex("right_ankle");
+  const int left_toe = CanonicalIndex("left_toe"), right_toe = CanonicalIndex("right_toe");
+  const JointsFile::Frame first = resting.frames[0];
+  for (size_t k = 0; k < resting.frames.size(); ++k) {
+    Points3& t = resting.frames[k].joints;
+    for (int j : {left_ankle, right_ankle, right_toe}) t.row(j) = first.joints.row(j);
+    t.row(left_toe) = first.joints.row(left_toe);
+    t(left_toe, 0) += 0.003 * static_cast<double>(k);
+  }
+  JointsFile result = resting;
+  for (size_t k = 2; k < result.frames.size(); ++k) {
+    result.frames[k].joints(right_toe, 0) += 0.005 * static_cast<double>(k - 1);
+  }
+  const fs::path truth_dir = testing::ScratchDir("eval_resting_truth");
+  ASSERT_TRUE(WriteJointsJson(resting, truth_dir / "joints.json").ok());
+  const fs::path dir = MakeResult("eval_stance", result, nullptr, false, false);
+  auto r = EvaluateResult(dir, truth_dir);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_TRUE(r->stance_sliding.has_value());
+  const EvalReport::FootSliding& s = *r->stance_sliding;
+  EXPECT_EQ(s.contacts_from, "truth");
+  EXPECT_EQ(s.joints.size(), 4u);
+  // One run per joint from the second frame (the first has no speed), kFrames - 1 frames each;
+  // the drifts after each run's first frame: the right toe's 5, 10, 15, 20 mm, the others' 0.
+  EXPECT_EQ(s.contacts, 4);
+  EXPECT_EQ(s.contact_frames, 4 * (kFrames - 1));
+  EXPECT_NEAR(s.max_drift_mm, 20.0, 1e-6);
+  EXPECT_NEAR(s.mean_drift_mm, 50.0 / (4 * (kFrames - 2)), 1e-6);
+  ASSERT_TRUE(WriteEvalJson(*r, dir / "eval.json").ok());
+  EXPECT_NEAR(ReadJson(dir / "eval.json")["stance_sliding"]["max_drift_mm"].get<double>(), 20.0,
+              1e-6);
+}
+
 TEST_F(Eval, ASimilarityOfAllJointsLeavesNoProcrustesError) {
   JointsFile result = truth();
   const Mat3 R = AxisAngle(Vec3(0.2, 0.3, 1.0).normalized(), Deg(30));

@@ -157,7 +157,7 @@ import json, re, sys
 out, cases = sys.argv[1], sys.argv[2:]
 rows = []
 print(f"{'case':38s} {'frames':>6s} {'MPJPE':>6s} {'off-free':>8s} {'body-off':>8s} {'PA':>6s} {'worst':>6s} "
-      f"{'w-sec':>6s} {'valid':>6s} {'off>100':>7s} {'slide':>6s} {'contacts':>8s} {'surf':>5s} {'p95':>5s} "
+      f"{'w-sec':>6s} {'valid':>6s} {'off>100':>7s} {'slide':>6s} {'contacts':>8s} {'stance':>6s} {'surf':>5s} {'p95':>5s} "
       f"{'fps':>5s}")
 for name in cases:
     e = json.load(open(f"{out}/{name}/result/eval.json"))
@@ -177,6 +177,8 @@ for name in cases:
         "valid_off_100mm": fr["valid_off"],
         "foot_slide_max_mm": e["foot_sliding"]["max_drift_mm"] if e.get("foot_sliding") else None,
         "contact_frames": e["foot_sliding"]["contact_frames"] if e.get("foot_sliding") else 0,
+        "stance_slide_mean_mm": e["stance_sliding"]["mean_drift_mm"] if e.get("stance_sliding") else None,
+        "stance_slide_max_mm": e["stance_sliding"]["max_drift_mm"] if e.get("stance_sliding") else None,
         "run_seconds": t1 - t0,
         "frames_per_s": fr["compared"] / (t1 - t0),
         "key_frames": report["track"]["key_frames"],
@@ -190,7 +192,7 @@ for name in cases:
           f"{fmt(row['pa_mpjpe_mm'], 6)} {fmt(row['worst_frame_mm'], 6)} "
           f"{fmt(row['worst_second_mm'], 6)} "
           f"{100 * row['valid_share']:5.1f}% {row['valid_off_100mm']:7d} "
-          f"{fmt(row['foot_slide_max_mm'], 6)} {row['contact_frames']:8d} "
+          f"{fmt(row['foot_slide_max_mm'], 6)} {row['contact_frames']:8d} {fmt(row['stance_slide_mean_mm'], 6)} "
           f"{fmt(row['surface_mean_mm'], 5)} {fmt(row['surface_p95_mm'], 5)} {row['frames_per_s']:5.1f}")
 # With several seeds: per case, the MPJPE's mean and range over the seeds' captures.
 groups = {}
