@@ -639,10 +639,8 @@ void StanceSliding(const std::vector<Points3>& est, const std::vector<Points3>& 
                    const std::vector<int>& indices, double fps, int up, const EvalOptions& options,
                    EvalReport* report) {
   const int nf = static_cast<int>(tru.size());
-  EvalReport::FootSliding s;
-  s.contacts_from = "truth";
-  double sum = 0, max = 0;
-  int count = 0;
+  // The error's drift from a rest's start is the estimate's drift beyond the truth's.
+  DriftAccumulator drift(up);
   for (const char* name : {"left_ankle", "left_toe", "right_ankle", "right_toe"}) {
     const auto it = std::find(report->joint_names.begin(), report->joint_names.end(), name);
     if (it == report->joint_names.end() || nf < 2) continue;
@@ -653,41 +651,17 @@ void StanceSliding(const std::vector<Points3>& est, const std::vector<Points3>& 
     const size_t p5 = sorted.size() / 20;
     std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(p5), sorted.end());
     const double low = sorted[p5];
-    int start = -1;
-    bool any = false;
     for (int k = 1; k < nf; ++k) {
       const int gap = indices[k] - indices[k - 1];
       const double speed = (tru[k].row(j) - tru[k - 1].row(j)).norm() * fps / std::max(gap, 1);
-      const bool stance =
-          gap == 1 && heights[k] <= low + options.stance_band && speed <= options.contact_speed;
-      if (!stance) {
-        start = -1;
-        continue;
-      }
-      if (start < 0) {
-        start = k;
-        ++s.contacts;
-        ++s.contact_frames;
-        any = true;
-        continue;
-      }
-      ++s.contact_frames;
-      const Vec3 moved =
-          ((est[k].row(j) - est[start].row(j)) - (tru[k].row(j) - tru[start].row(j))).transpose();
-      const double d = Horizontal(moved, up).norm();
-      sum += d;
-      max = std::max(max, d);
-      ++count;
+      const bool rest = heights[k] <= low + options.stance_band && speed <= options.contact_speed;
+      drift.Add(name, rest, (est[k].row(j) - tru[k].row(j)).transpose(), gap == 1);
     }
-    if (any) s.joints.push_back(name);
   }
-  if (s.contact_frames == 0) {
+  report->stance_sliding = drift.Summary("truth");
+  if (!report->stance_sliding) {
     report->notes.push_back("stance sliding is absent: the truth's feet never rest");
-    return;
   }
-  s.mean_drift_mm = count > 0 ? 1000.0 * sum / count : 0.0;
-  s.max_drift_mm = 1000.0 * max;
-  report->stance_sliding = std::move(s);
 }
 
 Json PointJson(const Points3& p, int row) { return {p(row, 0), p(row, 1), p(row, 2)}; }
