@@ -69,6 +69,10 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
                       {"rescued", f.rescued},
                       {"limbs_searched", f.limbs_searched},
                       {"limbs_moved", f.limbs_moved},
+                      {"limb_search_iou", f.limbs_searched ? json{{"recent", f.limb_recent_iou},
+                                                                  {"before", f.limb_before_iou},
+                                                                  {"found", f.limb_found_iou}}
+                                                           : json()},
                       {"reinitialised", f.reinitialised},
                       {"tracked_cost", f.tracked_cost},
                       {"key_cost", f.key_cost},

@@ -208,6 +208,9 @@ Status TrackStageOptions::Validate() const {
   }
   if (limb_search_window < 1) return bad("limb_search_window", "must be >= 1");
   if (limb_search_wait < 1) return bad("limb_search_wait", "must be >= 1");
+  if (!(limb_search_recovery >= 0 && limb_search_recovery <= 1)) {
+    return bad("limb_search_recovery", "must be in [0, 1]");
+  }
   if (!(lost_iou >= 0 && lost_iou <= rekey_iou))
     return bad("lost_iou", "must be in [0, rekey_iou]");
   if (!(key_frame_margin >= 0 && std::isfinite(key_frame_margin))) {
@@ -636,9 +639,15 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
           if (!limbs.ok()) {
             return limbs.status().WithContext("track: frame " + std::to_string(fr.frame));
           }
+          fr.limb_recent_iou = recent;
+          fr.limb_before_iou = s.mean_iou;
+          fr.limb_found_iou = -1;
           if (limbs->moved) {
+            // Kept only if it wins back enough of the agreement lost: a limb moved elsewhere
+            // for a sliver of IoU is as likely wrong as the pose it replaces.
             const SilhouetteScore s2 = overlap(f, limbs->q);
-            if (s2.mean_iou > s.mean_iou) {
+            fr.limb_found_iou = s2.mean_iou;
+            if (s2.mean_iou > s.mean_iou + options.limb_search_recovery * (recent - s.mean_iou)) {
               q = limbs->q;
               s = s2;
               r = std::move(limbs->refinement);

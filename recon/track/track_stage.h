@@ -79,9 +79,10 @@ struct TrackStageOptions {
   // A tracked frame whose mean IoU has fallen more than limb_search_drop (in [0, 1], default
   // 0.03) below the best of the last limb_search_window (>= 1, default 10) frames is searched
   // limb by limb from its pose (recon/fit/pose_init.h, SearchLimbs), at most once every
-  // limb_search_wait frames (>= 1, default 5); the result is kept if its IoU is higher. A limb
-  // swung faster than the prediction follows ends further from it than the correspondences
-  // reach, and the rest of the body still agrees well enough that no key frame is due.
+  // limb_search_wait frames (>= 1, default 5); the result is kept if its IoU is higher (by
+  // limb_search_recovery, below). A limb swung faster than the prediction follows ends further
+  // from it than the correspondences reach, and the rest of the body still agrees well enough
+  // that no key frame is due.
   // The searched pose is refined without the temporal term (SearchLimbs), whose reference, the
   // prediction, is the pose that lost the limb. Default on. Each search scores about 1060 poses
   // (0.4-0.5 s). On the accuracy benchmark the 131_01 clips, where the subject crouches and folds
@@ -96,6 +97,13 @@ struct TrackStageOptions {
   double limb_search_drop = 0.03;
   int limb_search_window = 10;
   int limb_search_wait = 5;
+  // The searched pose is kept only if its IoU wins back at least this fraction (in [0, 1],
+  // default 0.25) of the drop below that best. On the accuracy benchmark's 19 captures, 30
+  // searches moved a limb; the three that won back 11-17% of their drop made the frame worse
+  // (one put a wrist 58 cm off, MakeHuman with a target, 131_01, for five frames until the next
+  // search: 32.8 -> 76.1 mm), while those winning back 40% or more made it better or left it
+  // alike. A limb lost in a swing, when found, regains most of what it cost.
+  double limb_search_recovery = 0.25;
   // A key-frame pose replaces a tracked one that still agrees (mean IoU >= rekey_iou) only when
   // its silhouette cost (fit/silhouette_score.h) is lower by more than this, >= 0; default 0.03.
   // A tracked arm lost in the 131_01 clips' crouch scored 0.04 worse than the key frame's pose
@@ -194,9 +202,13 @@ struct TrackFrameReport {
   // it (the pose kept is that solve's).
   bool rescued = false;
   // Its agreement had dropped and the limb search (limb_search) ran; and it moved a limb for a
-  // higher IoU.
+  // higher IoU (by limb_search_recovery).
   bool limbs_searched = false;
   bool limbs_moved = false;
+  // Where the limb search ran, the mean IoUs it was decided on: the best of the recent frames,
+  // the frame's before the search, and the searched pose's (-1 when the search found no other
+  // pose). 0 where it did not run.
+  double limb_recent_iou = 0, limb_before_iou = 0, limb_found_iou = 0;
   // Its feet were held, but holding them on the floor agreed less with the silhouettes than the
   // free solve (contact_iou_drop): they were held at the height the images give them instead.
   bool held_off_floor = false;

@@ -644,7 +644,8 @@ TEST(TrackStageTest, ACutInTheMotionIsNotExtrapolated) {
 
 // The limb search on tracked frames (on by default), made to run wherever a frame agrees less
 // than the best of the frames before it: it runs at most every limb_search_wait frames, moves a
-// limb only for a higher IoU, and the accuracy bounds hold as without it.
+// limb only where the IoU wins back limb_search_recovery of the drop, and the accuracy bounds
+// hold as without it.
 TEST(TrackStageTest, TheLimbSearchOnTrackedFramesKeepsTheBounds) {
   TrackStageOptions to;
   to.limb_search = true;
@@ -652,7 +653,7 @@ TEST(TrackStageTest, TheLimbSearchOnTrackedFramesKeepsTheBounds) {
   const fs::path& dir = SharedCapture();
   const Tracked t = FitAndTrack(dir, {}, to);
   ASSERT_EQ(t.track.frames.size(), 40u);
-  int searched = 0, moved = 0, last = -1000;
+  int searched = 0, moved = 0, rejected = 0, last = -1000;
   for (int k = 0; k < static_cast<int>(t.track.frames.size()); ++k) {
     const TrackFrameReport& f = t.track.frames[k];
     if (f.limbs_moved) {
@@ -661,12 +662,21 @@ TEST(TrackStageTest, TheLimbSearchOnTrackedFramesKeepsTheBounds) {
     }
     if (!f.limbs_searched) continue;
     EXPECT_GE(k - last, to.limb_search_wait) << "frame " << f.frame;
+    EXPECT_LT(f.limb_before_iou, f.limb_recent_iou - to.limb_search_drop) << "frame " << f.frame;
+    const bool wins =
+        f.limb_found_iou >
+        f.limb_before_iou + to.limb_search_recovery * (f.limb_recent_iou - f.limb_before_iou);
+    EXPECT_EQ(f.limbs_moved, wins) << "frame " << f.frame << ": IoU " << f.limb_before_iou << " -> "
+                                   << f.limb_found_iou << ", recent " << f.limb_recent_iou;
+    rejected += f.limb_found_iou >= 0 && !wins;
     last = k;
     ++searched;
   }
   const MotionAccuracy acc = Measure(dir, t.fit.body, t.track);
-  std::printf("limb searches %d, limbs moved %d, MPJPE %.1f mm, offset-free %.1f mm\n", searched,
-              moved, 1000 * acc.mpjpe, 1000 * acc.offset_free);
+  std::printf(
+      "limb searches %d, limbs moved %d, other poses found but not kept %d, MPJPE %.1f mm, "
+      "offset-free %.1f mm\n",
+      searched, moved, rejected, 1000 * acc.mpjpe, 1000 * acc.offset_free);
   EXPECT_GE(searched, 3);
   EXPECT_LE(acc.mpjpe, 0.030);
   EXPECT_LE(acc.offset_free, 0.015);
@@ -768,6 +778,9 @@ TEST(TrackStageTest, BadOptionsAndPosesAreClearErrors) {
   o = TrackStageOptions();
   o.limb_search_drop = 1.5;
   EXPECT_NE(o.Validate().message().find("limb_search_drop"), std::string::npos);
+  o = TrackStageOptions();
+  o.limb_search_recovery = 1.5;
+  EXPECT_NE(o.Validate().message().find("limb_search_recovery"), std::string::npos);
   o = TrackStageOptions();
   o.limb_search_window = 0;
   EXPECT_NE(o.Validate().message().find("limb_search_window"), std::string::npos);
