@@ -132,22 +132,52 @@ Status ReadBytes(const fs::path& file, std::vector<uchar>* bytes) {
 // marker FF D9 (some writers pad a few bytes after it; the marker cannot occur inside
 // entropy-coded data, where FF is always followed by 00 or a restart marker), and a PNG ends with
 // its IEND chunk.
-Status CheckComplete(const std::vector<uchar>& b) {
-  if (b.empty()) return DataLoss("empty file");
-  if (b.size() >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF) {
-    const size_t tail = std::min<size_t>(b.size(), 32);
-    for (size_t i = b.size() - tail; i + 1 < b.size(); ++i) {
-      if (b[i] == 0xFF && b[i + 1] == 0xD9) return Status::Ok();
+// On a file's size and its first and last bytes (head: at least its first 8, tail: up to its
+// last 32, fewer only when the file is shorter).
+Status CheckComplete(size_t size, const uchar* head, size_t head_n, const uchar* tail,
+                     size_t tail_n) {
+  if (size == 0) return DataLoss("empty file");
+  if (head_n >= 3 && head[0] == 0xFF && head[1] == 0xD8 && head[2] == 0xFF) {
+    for (size_t i = 0; i + 1 < tail_n; ++i) {
+      if (tail[i] == 0xFF && tail[i + 1] == 0xD9) return Status::Ok();
     }
     return DataLoss("truncated JPEG (no end-of-image marker)");
   }
   static const uchar kPngSignature[8] = {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A};
-  if (b.size() >= 8 && std::equal(kPngSignature, kPngSignature + 8, b.begin())) {
+  if (head_n >= 8 && std::equal(kPngSignature, kPngSignature + 8, head)) {
     static const uchar kIend[12] = {0, 0, 0, 0, 'I', 'E', 'N', 'D', 0xAE, 0x42, 0x60, 0x82};
-    if (b.size() >= 8 + 12 && std::equal(kIend, kIend + 12, b.end() - 12)) return Status::Ok();
+    if (size >= 8 + 12 && tail_n >= 12 && std::equal(kIend, kIend + 12, tail + tail_n - 12)) {
+      return Status::Ok();
+    }
     return DataLoss("truncated PNG (no IEND chunk at the end)");
   }
   return DataLoss("not a JPEG or PNG file");
+}
+
+constexpr size_t kTailBytes = 32;
+
+Status CheckComplete(const std::vector<uchar>& b) {
+  const size_t tail = std::min(b.size(), kTailBytes);
+  return CheckComplete(b.size(), b.data(), std::min<size_t>(b.size(), 8),
+                       b.data() + b.size() - tail, tail);
+}
+
+// The same check without reading the whole file: its first 8 and last 32 bytes.
+Status CheckFileComplete(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) return DataLoss("cannot be opened");
+  in.seekg(0, std::ios::end);
+  const std::streamoff size = in.tellg();
+  if (size < 0) return DataLoss("cannot be read");
+  uchar head[8] = {0}, tail[kTailBytes] = {0};
+  const size_t head_n = std::min<size_t>(static_cast<size_t>(size), sizeof(head));
+  const size_t tail_n = std::min<size_t>(static_cast<size_t>(size), kTailBytes);
+  in.seekg(0, std::ios::beg);
+  in.read(reinterpret_cast<char*>(head), static_cast<std::streamsize>(head_n));
+  in.seekg(size - static_cast<std::streamoff>(tail_n), std::ios::beg);
+  in.read(reinterpret_cast<char*>(tail), static_cast<std::streamsize>(tail_n));
+  if (!in) return DataLoss("cannot be read");
+  return CheckComplete(static_cast<size_t>(size), head, head_n, tail, tail_n);
 }
 
 // Reads and decodes an image file (flags: cv::IMREAD_COLOR or cv::IMREAD_GRAYSCALE), detecting
@@ -529,6 +559,26 @@ Result<Capture> Capture::Open(const fs::path& dir, const CaptureOptions& options
     if (capture.has_masks_) {
       MOCAP_ASSIGN_OR_RETURN(const cv::Mat mask, capture.Mask(c, 0));
       (void)mask;
+    }
+  }
+
+  // Every selected frame's image file (and mask) is whole, checked on its first and last bytes
+  // only, so that a file cut short (an interrupted copy or upload) is an error here, before any
+  // work, and not in the middle of a run. About 10 us a file (cached).
+  for (int c = 0; c < capture.num_cameras(); ++c) {
+    const Source& s = *capture.sources_[c];
+    for (int k = 0; k < capture.num_frames(); ++k) {
+      const int file_frame = capture.frames_[k] + s.offset;
+      if (!s.video) {
+        const fs::path& file = s.images[file_frame];
+        MOCAP_RETURN_IF_ERROR(
+            CheckFileComplete(file).WithContext(Context(s.name, capture.frames_[k], file)));
+      }
+      if (capture.has_masks_) {
+        const fs::path& file = s.masks[file_frame];
+        MOCAP_RETURN_IF_ERROR(
+            CheckFileComplete(file).WithContext(Context(s.name, capture.frames_[k], file)));
+      }
     }
   }
 

@@ -21,8 +21,10 @@
 // in file-name order. Open() checks everything a run depends on before any frame is decoded:
 // the calibration, each selected camera's images or video, the frame range against every
 // camera's frames and masks, the first frame's size of every camera against the calibration, the
-// masks' and background plates' sizes, and capture.json. Frames are then decoded on demand, so a
-// long capture never has to fit in memory.
+// masks' and background plates' sizes, capture.json, and that every selected frame's image and
+// mask file is whole (on its first and last bytes: a JPEG's end-of-image marker, a PNG's IEND
+// chunk). Frames are then decoded on demand, so a long capture never has to fit in memory; a file
+// damaged inside, or changed after opening, is an error where it is read.
 #pragma once
 
 #include <filesystem>

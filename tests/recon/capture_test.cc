@@ -450,19 +450,47 @@ TEST_F(CaptureTest, ReportsSizesThatDoNotMatchTheCalibration) {
   EXPECT_EQ(capture->Background(2).status().code(), StatusCode::kNotFound);
 }
 
+// A file cut short (an interrupted copy or upload) is an error on opening, before any work,
+// naming the camera, the frame and the file; only the selected frames' files are checked. A file
+// cut after opening is still caught where it is read.
 TEST_F(CaptureTest, DetectsTruncatedFiles) {
   const fs::path dir = Copy("truncated");
-  // A JPEG cut in half still decodes in OpenCV (grey rows and a warning): the reader must notice.
-  CutInHalf(dir / "images/02/000001.jpg");
-  // A PNG image and a PNG mask cut in half.
+  // The PNG image of one frame, to cut.
   const cv::Mat frame = cv::imread((dir / "images/01/000002.jpg").string());
   fs::remove(dir / "images/01/000002.jpg");
   ASSERT_TRUE(cv::imwrite((dir / "images/01/000002.png").string(), frame));
-  CutInHalf(dir / "images/01/000002.png");
-  CutInHalf(dir / "masks/00/000001.png");
+  struct Case {
+    const char* file;  // under dir
+    int camera, frame;
+    const char* expected;
+  };
+  // A JPEG cut in half still decodes in OpenCV (grey rows and a warning): the reader must notice.
+  const Case cases[] = {{"images/02/000001.jpg", 2, 1, "truncated JPEG"},
+                        {"images/01/000002.png", 1, 2, "truncated PNG"},
+                        {"masks/00/000001.png", 0, 1, "truncated PNG"}};
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.file);
+    const fs::path file = dir / c.file;
+    const fs::path saved = dir / "saved";
+    fs::copy_file(file, saved, fs::copy_options::overwrite_existing);
+    CutInHalf(file);
+    auto capture = Capture::Open(dir);
+    ASSERT_FALSE(capture.ok());
+    EXPECT_EQ(capture.status().code(), StatusCode::kDataLoss);
+    EXPECT_PRED_FORMAT2(Contains, capture.status().message(),
+                        "camera 0" + std::to_string(c.camera) + ": frame " +
+                            std::to_string(c.frame) + ": " + file.string() + ": " + c.expected);
+    // Frames that leave it out open.
+    CaptureOptions before;
+    before.end_frame = c.frame;
+    EXPECT_TRUE(Capture::Open(dir, before).ok());
+    fs::copy_file(saved, file, fs::copy_options::overwrite_existing);
+  }
 
+  // Cut after opening: found on reading, and the other frames still read.
   auto capture = Capture::Open(dir);
   ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  for (const Case& c : cases) CutInHalf(dir / c.file);
   auto image = capture->Image(2, 1);
   ASSERT_FALSE(image.ok());
   EXPECT_EQ(image.status().code(), StatusCode::kDataLoss);
@@ -479,7 +507,6 @@ TEST_F(CaptureTest, DetectsTruncatedFiles) {
   EXPECT_PRED_FORMAT2(
       Contains, mask.status().message(),
       "camera 00: frame 1: " + (dir / "masks/00/000001.png").string() + ": truncated PNG");
-  // The other frames still read.
   EXPECT_TRUE(capture->Image(2, 0).ok());
   EXPECT_TRUE(capture->Mask(0, 2).ok());
 
