@@ -53,7 +53,8 @@ struct FrameData {
 struct FootPoint {
   int vertex = -1;
   int joint = -1;
-  int side = 0;  // 0 left, 1 right
+  int side = 0;       // 0 left, 1 right
+  bool edge = false;  // the sole's edge point, which sets the foot's roll
 };
 
 // The difference a - b of two poses, root angles wrapped to (-pi, pi].
@@ -70,7 +71,13 @@ Eigen::VectorXd PoseDifference(const Skeleton& sk, const Eigen::VectorXd& a,
 // segment (vertices the ankle dominates, within 1 cm of its lowest), the rearmost (heel) and the
 // foremost (ball) along the foot and the one furthest from the line through those two (an
 // edge, within 2 cm of the lowest), which together fix the foot segment; and the lowest vertex of
-// the toes. A foot is held only when all its points are.
+// the toes. A foot is held only when all its points are: the heel, ball and toe points on the
+// floor below them, the edge point above the floor by its height less the mean height of the
+// others when the contact begins, so that the foot keeps the roll it has relative to them. Held
+// flat, a foot that the model rolls a little put its ankle and toes where the subject's are not:
+// on the accuracy benchmark's 19 captures (resumed tracking) MPJPE summed 470.5 -> 467.2 mm,
+// offset-free 199.9 -> 196.0, and the feet's sliding where the truth's rest (stance_sliding,
+// summed over the 11 seed-1 captures) 100.6 -> 81.4 mm, as low as without contacts (81.7).
 std::vector<FootPoint> FindFootPoints(const BodyModel& body) {
   std::vector<FootPoint> points;
   const Skeleton& sk = body.skeleton;
@@ -120,7 +127,7 @@ std::vector<FootPoint> FindFootPoints(const BodyModel& body) {
     }
     points.push_back({heel, ankle, side});
     points.push_back({ball, ankle, side});
-    if (edge >= 0 && edge_distance > 0.01) points.push_back({edge, ankle, side});
+    if (edge >= 0 && edge_distance > 0.01) points.push_back({edge, ankle, side, true});
     points.push_back({tip, toe, side});
   }
   return points;
@@ -519,19 +526,38 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
         std::map<int, Eigen::Vector3d> now_held;
         std::vector<bool> down(feet.size(), false);
         std::vector<Eigen::Vector3d> place(feet.size());
+        // Per side, the mean height of the points other than the edge: where the edge point is
+        // held, as far above its own height as the others are lowered to the floor.
+        std::map<int, std::pair<double, int>> side_height;
+        for (size_t i = 0; i < feet.size(); ++i) {
+          if (feet[i].edge) continue;
+          auto& [sum, count] = side_height[feet[i].side];
+          sum += floor_n.dot(V.row(feet[i].vertex).transpose()) + floor_d;
+          ++count;
+        }
         for (size_t i = 0; i < feet.size(); ++i) {
           const Eigen::Vector3d p = V.row(feet[i].vertex).transpose();
           const double height = floor_n.dot(p) + floor_d;
           const double speed =
               have_prev_foot ? (p - prev_foot.row(i).transpose()).norm() / dt : 1e9;
           const auto h = held.find(static_cast<int>(i));
-          Eigen::Vector3d at = p - height * floor_n;  // on the floor below the point
+          // On the floor below the point; the edge point with the foot's roll (see
+          // FindFootPoints).
+          Eigen::Vector3d at = p - height * floor_n;
+          if (feet[i].edge) {
+            const auto& [sum, count] = side_height[feet[i].side];
+            at = p - (count > 0 ? sum / count : height) * floor_n;
+          }
           if (h != held.end()) {
             // A held point stays held while the frame's data keep it near the floor and near
-            // the place its contact began; lifting the foot pulls it away from both.
+            // the place its contact began; lifting the foot pulls it away from both, and a foot
+            // pivoting down into a crouch pushes its other end into the floor. The edge point's
+            // lift is from where it was held.
             const Eigen::Vector3d off = p - h->second;
             const double along = (off - floor_n.dot(off) * floor_n).norm();
-            if (height > std::min(options.contact_lift, options.contact_height) ||
+            const double lift = feet[i].edge ? floor_n.dot(off) : height;
+            if (lift > std::min(options.contact_lift, options.contact_height) ||
+                (!feet[i].edge && height < -options.contact_lift) ||
                 along > options.contact_release) {
               continue;
             }

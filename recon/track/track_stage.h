@@ -140,7 +140,10 @@ struct TrackStageOptions {
   // or lift it more than this above the floor (m), > 0; default 0.02. A foot rolling onto its
   // toes (the heel rising) leaves a contact this way before the hold drags its ankle along: on
   // the MakeHuman 131_01 clip the release at contact_height (0.04) and 0.03 along let an ankle
-  // move 21 mm in a contact, against 4.7 mm now.
+  // move 21 mm in a contact, against 4.7 mm now. A held point that the data push more than this
+  // below the floor releases its foot too: going down into a crouch on MakeHuman 131_01, a toe
+  // pushed 2 cm into the floor while its heel rose a few millimetres dragged the ankle 11.6 mm
+  // in a contact that nothing lifted, 1.9 mm with this.
   double contact_lift = 0.02;
   // Weight of the contact term (per m^2, over all the held points together), default 1000: a
   // held point 1 cm off costs as much as a 30 cm mean residual of a data term, so contacts act

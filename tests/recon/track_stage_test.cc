@@ -414,19 +414,25 @@ TEST(TrackStageTest, MakeHumanWalkingHoldsFeetStill) {
   EXPECT_LE(acc.slide_max, 0.010);
 }
 
-// Drift corrections through contacts: key frames every 10 frames, whose poses replace the
+// Drift corrections through contacts: key frames every 8 frames, whose poses replace the
 // tracked ones whenever their silhouette cost is lower at all, so that corrections are spread
-// over windows in which feet are held (recon/track/drift_correction.h).
+// over windows in which feet are held (recon/track/drift_correction.h). (Every 10 frames, once
+// held feet kept their roll, this clip's corrections all fell between its contacts, at frames
+// 2-7 and 35-39; every 8, two of three windows hold feet.)
 TEST(TrackStageTest, DriftCorrectionsKeepHeldFeetStill) {
   MOCAP_REQUIRE_SHARED_FILE(bvh, "bvh/cmu/12_03.bvh");
   MOCAP_REQUIRE_SHARED_FILE(mh, "makehuman/base.obj");
   TrackStageOptions to;
-  to.key_frame_interval = 10;
+  to.key_frame_interval = 8;
   to.key_frame_margin = 0;
   TrackStageReport report;
   const MotionAccuracy acc = TrackMakeHuman("track_stage_test_makehuman_drift", "", 0, to, &report);
   int corrected = 0, through_contacts = 0, ramped = 0;
   for (const TrackFrameReport& f : report.frames) {
+    std::printf(
+        "  frame %d:%s%s contacts %zu\n", f.frame, f.key_frame ? " key" : "",
+        f.drift_window > 0 ? (" drift window " + std::to_string(f.drift_window)).c_str() : "",
+        f.contacts.size());
     if (f.drift_window == 0) continue;
     ++corrected;
     ramped += f.drift_ramp ? 1 : 0;
