@@ -742,6 +742,94 @@ TEST(TrackStageTest, AReinitialisationKeepsTheBetterOfTrackedAndGlobalPose) {
   EXPECT_GE(acc.valid_share, 1.0);
 }
 
+// Frames before the first fitted one have no pose to track from. The global fit's pose at the
+// first frame competes with the fitted frame's pose tracked back to it (seed_frames), and the
+// one of lower silhouette cost is kept: with seeding the first frame's cost is never higher
+// than without, the frames the seed is tracked through keep their own report entries, and the
+// frames stay within the accuracy bound.
+TEST(TrackStageTest, FramesBeforeTheFirstFittedOneStartFromItsPose) {
+  const fs::path& dir = SharedCapture();
+  auto all = Capture::Open(dir);
+  ASSERT_TRUE(all.ok()) << all.status().ToString();
+  auto fit = FitFourFrames(*all, dir);
+  ASSERT_TRUE(fit.ok()) << fit.status().ToString();
+  // The latest fitted frame within seed_frames of the first frame, at least 4 frames in.
+  const TrackStageOptions defaults;
+  int seed = -1;
+  Eigen::VectorXd seed_q;
+  for (const FitFrameReport& f : fit->frames) {
+    if (f.frame >= 4 && f.frame <= defaults.seed_frames && f.frame > seed) {
+      seed = f.frame;
+      seed_q = f.q;
+    }
+  }
+  ASSERT_GE(seed, 4) << "no fitted frame between 4 and " << defaults.seed_frames;
+  CaptureOptions co;
+  co.end_frame = seed + 1;
+  auto capture = Capture::Open(dir, co);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  const std::vector<std::pair<int, Eigen::VectorXd>> initial = {{seed, seed_q}};
+  TrackStageOptions unseeded;
+  unseeded.seed_frames = 0;
+  auto with = RunTrack(*capture, fit->body, initial, defaults);
+  auto without = RunTrack(*capture, fit->body, initial, unseeded);
+  ASSERT_TRUE(with.ok()) << with.status().ToString();
+  ASSERT_TRUE(without.ok()) << without.status().ToString();
+  ASSERT_EQ(with->frames.size(), static_cast<size_t>(seed + 1));
+  const TrackFrameReport& first = with->frames[0];
+  const TrackFrameReport& first_alone = without->frames[0];
+  std::printf("fitted frame %d; first frame: cost %.4f seeded from %d, global fit alone %.4f\n",
+              seed, first.key_cost, first.seeded_from, first_alone.key_cost);
+  EXPECT_TRUE(first.key_frame);
+  EXPECT_TRUE(first.seeded_from == -1 || first.seeded_from == seed) << first.seeded_from;
+  EXPECT_EQ(first_alone.seeded_from, -1);
+  EXPECT_LE(first.key_cost, first_alone.key_cost + 1e-12);
+  if (first.seeded_from == seed) {
+    EXPECT_LT(first.key_cost, first_alone.key_cost);
+  }
+  for (size_t k = 1; k < with->frames.size(); ++k) {
+    EXPECT_EQ(with->frames[k].seeded_from, -1) << k;
+    EXPECT_EQ(with->frames[k].mask_parts_dropped, without->frames[k].mask_parts_dropped) << k;
+    EXPECT_GT(with->frames[k].seconds_hull, 0) << k;
+  }
+  const MotionAccuracy acc = Measure(dir, fit->body, *with);
+  EXPECT_LE(acc.mpjpe, 0.030);
+  EXPECT_GE(acc.valid_share, 1.0);
+
+  // A global fit that can hardly find the subject (one heading, no extremities, no mirror check,
+  // no limb search, one candidate): the seeded pose is kept, and the first frame is closer to
+  // the truth than the global fit alone puts it.
+  TrackStageOptions weak = defaults;
+  weak.init.headings = 1;
+  weak.init.use_extremities = false;
+  weak.init.check_mirror = false;
+  weak.init.search_limbs = false;
+  weak.init.refine_candidates = 1;
+  weak.init.final_candidates = 1;
+  TrackStageOptions weak_unseeded = weak;
+  weak_unseeded.seed_frames = 0;
+  auto weak_with = RunTrack(*capture, fit->body, initial, weak);
+  auto weak_without = RunTrack(*capture, fit->body, initial, weak_unseeded);
+  ASSERT_TRUE(weak_with.ok()) << weak_with.status().ToString();
+  ASSERT_TRUE(weak_without.ok()) << weak_without.status().ToString();
+  auto first_frame_error = [&](const TrackStageReport& r) {
+    TrackStageReport one = r;
+    one.frames.resize(1);
+    return Measure(dir, fit->body, one).mpjpe;
+  };
+  const double seeded_error = first_frame_error(*weak_with);
+  const double alone_error = first_frame_error(*weak_without);
+  std::printf(
+      "weak global fit: first frame cost %.4f (seeded from %d) against %.4f; MPJPE %.1f "
+      "against %.1f mm\n",
+      weak_with->frames[0].key_cost, weak_with->frames[0].seeded_from,
+      weak_without->frames[0].key_cost, 1000 * seeded_error, 1000 * alone_error);
+  EXPECT_EQ(weak_with->frames[0].seeded_from, seed);
+  EXPECT_LT(weak_with->frames[0].key_cost, weak_without->frames[0].key_cost);
+  EXPECT_LE(seeded_error, 0.030);
+  EXPECT_LT(seeded_error, alone_error);
+}
+
 // The image-motion term (off by default: it did not help on the accuracy captures, README) runs
 // through the tracker: every tracked frame after the first gets pixel constraints from the
 // textured body, and the frames stay within the accuracy bound.
