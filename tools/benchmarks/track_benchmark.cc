@@ -4,8 +4,9 @@
 // once (4 fit frames), then tracked through clips of 100, 200 and 400 frames. Counters per
 // frame, after the first: track_ms (tracking beyond the hull: the solver's data, prediction,
 // solve, contacts, scoring), hull_ms, masks_ms (these overlap: the next frame is prepared while
-// one is solved), wall_ms (elapsed), key_frame_ms (the key frames' share of it); frames_per_s of
-// tracking with masks and hulls, from the elapsed time;
+// one is solved), wall_ms (elapsed), key_frame_ms (the key frames' share of it), limb_searches
+// and limb_search_ms (frames searched limb by limb, and their share of track_ms); frames_per_s
+// of tracking with masks and hulls, from the elapsed time;
 // drift_corrections (key frames whose pose replaced the tracked one); peak_rss_mb (the
 // process's peak resident memory); and valid. Targets: tracking <= 20 ms a
 // frame, >= 10 frames a second in all, <= 1 GB, cost linear in frames.
@@ -70,10 +71,14 @@ void BM_TrackClip(benchmark::State& state) {
   // After the first frame, which is initialised from the fit. The steps' times (track: the
   // solver's data, prediction, solve, contacts, scoring) overlap, as the next frame is prepared
   // while one is solved; wall_ms is the elapsed time per frame, and frames_per_s its inverse.
-  double track = 0, hull = 0, masks = 0, wall = 0, key = 0;
-  int drift_corrections = 0;
+  double track = 0, hull = 0, masks = 0, wall = 0, key = 0, limb = 0;
+  int drift_corrections = 0, limb_searches = 0;
   for (size_t k = 1; k < last.frames.size(); ++k) {
     drift_corrections += last.frames[k].drift_window > 0 ? 1 : 0;
+    if (last.frames[k].limbs_searched) {
+      ++limb_searches;
+      limb += last.frames[k].seconds_track;
+    }
     track += last.frames[k].seconds_track;
     hull += last.frames[k].seconds_hull;
     masks += last.frames[k].seconds_masks;
@@ -89,6 +94,10 @@ void BM_TrackClip(benchmark::State& state) {
   state.counters["key_frame_ms"] = 1000 * key / n;
   state.counters["frames_per_s"] = n / std::max(1e-9, wall);
   state.counters["key_frames"] = last.key_frames;
+  // Frames whose agreement dropped enough for the limb search, and their tracking time spread
+  // over all frames (part of track_ms).
+  state.counters["limb_searches"] = limb_searches;
+  state.counters["limb_search_ms"] = 1000 * limb / n;
   // Key frames whose pose replaced the tracked one, the correction spread by the batch solve.
   state.counters["drift_corrections"] = drift_corrections;
   state.counters["valid"] = static_cast<double>(last.valid_frames) / last.frames.size();
