@@ -74,7 +74,6 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
                                                                   {"found", f.limb_found_iou}}
                                                            : json()},
                       {"reinitialised", f.reinitialised},
-                      {"seeded_from", f.seeded_from >= 0 ? json(f.seeded_from) : json()},
                       {"tracked_cost", f.tracked_cost},
                       {"key_cost", f.key_cost},
                       {"key_replaced", f.key_replaced},

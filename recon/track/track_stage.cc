@@ -210,7 +210,6 @@ Status TrackStageOptions::Validate() const {
   if (!(rekey_drop >= 0 && rekey_drop <= 1)) return bad("rekey_drop", "must be in [0, 1]");
   if (rekey_wait < 1) return bad("rekey_wait", "must be >= 1");
   if (rescue_passes < 0) return bad("rescue_passes", "must be >= 0");
-  if (seed_frames < 0) return bad("seed_frames", "must be >= 0");
   if (!(limb_search_drop >= 0 && limb_search_drop <= 1)) {
     return bad("limb_search_drop", "must be in [0, 1]");
   }
@@ -719,66 +718,6 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
                           : (k >= 1 ? predicted
                                     : body.skeleton.Clamp(Eigen::VectorXd::Zero(sk.num_dofs())));
           cs = score(f, candidate);
-        }
-        // Nothing tracked: the nearest fitted frame's pose, solved on this frame, competes.
-        if (!tracked && options.seed_frames > 0) {
-          auto seed = known.end();
-          int gap = options.seed_frames + 1;
-          for (auto s_it = known.begin(); s_it != known.end(); ++s_it) {
-            const int d = std::abs(s_it->first - fr.frame);
-            if (d < gap) {
-              gap = d;
-              seed = s_it;
-            }
-          }
-          int seed_at = -1;  // the fitted frame's position in the capture
-          for (int p = 0; seed != known.end() && p < n && seed_at < 0; ++p) {
-            if (capture.frame_index(p) == seed->first) seed_at = p;
-          }
-          if (seed_at >= 0) {
-            // Tracked from the fitted frame through the frames between, towards this one (back
-            // in time before the first fitted frame), each from the last: the subject's limbs
-            // move little from frame to frame, but can move far over a second. The frames'
-            // data are loaded again here, and their report entries left as they were.
-            if (next.valid()) next.wait();  // the loader may be writing the next frame's entry
-            Eigen::VectorXd qs = seed->second;
-            const int step = seed_at > k ? -1 : 1;
-            for (int j = seed_at + step; j != k; j += step) {
-              if (progress.Cancelled()) {
-                return Cancelled("track: cancelled at frame " + std::to_string(k));
-              }
-              FrameData g;
-              const TrackFrameReport entry = report.frames[j];
-              const Status loaded_j = load(j, &g);
-              report.frames[j] = entry;
-              MOCAP_RETURN_IF_ERROR(loaded_j);
-              if (!g.usable) continue;
-              auto r = refiner->Refine(qs, MakePoseFitData(&g.hull.mesh, g.caster.get(), *g.target),
-                                       refine);
-              if (!r.ok()) {
-                return r.status().WithContext("track: frame " +
-                                              std::to_string(capture.frame_index(j)));
-              }
-              qs = r->q;
-            }
-            PoseFitData data = MakePoseFitData(&f.hull.mesh, f.caster.get(), *f.target);
-            PoseRefineOptions longer = refine;
-            longer.outer_iterations = std::max(refine.outer_iterations, options.rescue_passes);
-            longer.solver_iterations = std::max(refine.solver_iterations, 15);
-            auto seeded = refiner->Refine(qs, data, longer);
-            if (!seeded.ok()) {
-              return seeded.status().WithContext("track: frame " + std::to_string(fr.frame));
-            }
-            const SilhouetteScore ss = score(f, seeded->q);
-            if (ss.cost < cs.cost) {
-              candidate = seeded->q;
-              cs = ss;
-              fr.seeded_from = seed->first;
-              fr.model_to_hull_rms = seeded->model_to_hull_rms;
-              fr.hull_to_model_rms = seeded->hull_to_model_rms;
-              fr.silhouette_rms = seeded->silhouette_rms;
-            }
-          }
         }
       }
       ++report.key_frames;

@@ -118,17 +118,6 @@ struct TrackStageOptions {
   // Damping of the constant-velocity prediction, in [0, 1]: 0 = the last pose, 1 = full
   // velocity; default 0.7.
   double prediction_damping = 0.7;
-  // A frame with no pose to track from (the first, or one after a loss) takes the global fit's
-  // pose (recon/fit/pose_init.h) or, when a fitted frame lies within seed_frames capture frames
-  // (>= 0, default 30; 0: not), that frame's fitted pose tracked frame by frame to this one (back
-  // in time before the first fitted frame) and solved again here with rescue_passes passes,
-  // whichever has the lower silhouette cost. The global search alone can leave a limb far off
-  // that tracking then takes frames to mend: on the accuracy benchmark's 131_01 captures, whose
-  // first fitted frames are 6-19 frames in, the global fit put the first frame's left wrist
-  // 185-256 mm off; tracked back from the fitted frame, the first frame's MPJPE went 42 -> 29 mm
-  // (MakeHuman) and 22 -> 14 mm (far template), for 2-4 s once (MakeHuman with a target kept the
-  // global fit's, of lower cost).
-  int seed_frames = 30;
   bool floor_contacts = true;  // detect foot contacts and hold those feet, default on
   // A contact begins where all of a foot's points are at most contact_height above the floor
   // (m), > 0, default 0.02, and move at most contact_speed (m/s), > 0, default 0.25. The
@@ -229,9 +218,6 @@ struct TrackFrameReport {
   // The frame before was lost (or had no hull): the pose tracked on from it and the global fit
   // were both found, and the better kept.
   bool reinitialised = false;
-  // With nothing to track from, the fitted frame whose pose, solved on this frame, was kept over
-  // the global fit's (seed_frames); -1 when none was.
-  int seeded_from = -1;
   // At a key frame: the silhouette cost (recon/fit/silhouette_score.h) of the pose tracked into
   // this frame (0 when nothing was tracked) and of the key-frame pose, and whether the key-frame
   // pose replaced the tracked one.
