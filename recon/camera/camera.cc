@@ -1,5 +1,6 @@
 #include "recon/camera/camera.h"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -118,6 +119,63 @@ Eigen::Matrix<double, 2, 3> Camera::ProjectionJacobian(const Vec3& point_in_worl
   return A * DistortionJacobian(n) * dn_dp * R;
 }
 
+namespace {
+
+// The radial part of the distortion, r_d = r (1 + k1 r^2 + k2 r^4 + k3 r^6) of the undistorted
+// normalised radius r, must keep increasing at least half way to the image's farthest corner:
+// past its fold a pixel has no undistorted position, and points far outside the view project
+// into the image. A real lens calibration may fold near the corners it never saw the pattern in
+// (where a person rarely is), but one that folds nearer the centre than that is in the wrong
+// order or units, or belongs to another lens model. The tangential terms (p1, p2), small for
+// real lenses, are left out of the test.
+Status CheckDistortionUnfolded(const Camera& c) {
+  const double k1 = c.dist[0], k2 = c.dist[1], k3 = c.dist[4];
+  if (k1 == 0 && k2 == 0 && k3 == 0) return Status::Ok();
+  // The farthest image corner's distorted normalised radius.
+  double corner = 0;
+  for (const double u : {-0.5, c.width - 0.5}) {
+    for (const double v : {-0.5, c.height - 0.5}) {
+      const double y = (v - c.K(1, 2)) / c.K(1, 1);
+      const double x = (u - c.K(0, 2) - c.K(0, 1) * y) / c.K(0, 0);
+      corner = std::max(corner, std::hypot(x, y));
+    }
+  }
+  const double needed = 0.5 * corner;
+  auto radial = [&](double r) {
+    const double r2 = r * r;
+    return r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3)));
+  };
+  auto slope = [&](double r) {
+    const double r2 = r * r;
+    return 1 + r2 * (3 * k1 + r2 * (5 * k2 + r2 * 7 * k3));
+  };
+  const double focal = std::min(c.K(0, 0), c.K(1, 1));
+  auto px = [&](double r) { return FormatNumber(std::round(r * focal)); };
+  const std::string coefficients =
+      "(k1 " + FormatNumber(k1) + ", k2 " + FormatNumber(k2) + ", k3 " + FormatNumber(k3) + ")";
+  // Out from the centre in steps of a thousandth of the corner's radius, as far as a view of
+  // 89 degrees off the axis (tan 89 = 57).
+  const double step = corner / 1000, far = std::max(57.3, 2 * corner);
+  for (double r = step; r <= far; r += step) {
+    if (radial(r) >= needed) return Status::Ok();
+    if (!(slope(r) > 0)) {
+      return InvalidArgument("dist: the radial distortion " + coefficients + " folds back " +
+                             px(radial(r)) +
+                             " px from the principal point, less than half way to the image's "
+                             "farthest corner (" +
+                             px(corner) +
+                             " px); expected the coefficients of a lens, in OpenCV's order k1, "
+                             "k2, p1, p2, k3, whose distortion is invertible over the image");
+    }
+  }
+  return InvalidArgument("dist: the radial distortion " + coefficients +
+                         " never reaches half way to the image's farthest corner (" + px(corner) +
+                         " px); expected the coefficients of a lens whose distortion is "
+                         "invertible over the image");
+}
+
+}  // namespace
+
 Status Camera::Validate() const {
   const std::string where = "camera " + (name.empty() ? std::string("(unnamed)") : name) + ": ";
   if (width <= 0 || height <= 0) {
@@ -140,6 +198,9 @@ Status Camera::Validate() const {
                            FormatNumber(K(2, 1)) + " " + FormatNumber(K(2, 2)) + "]");
   }
   if (!AllFinite(dist)) return InvalidArgument(where + "dist: contains a NaN or infinite value");
+  if (const Status fold = CheckDistortionUnfolded(*this); !fold.ok()) {
+    return InvalidArgument(where + fold.message());
+  }
   if (!AllFinite(R)) return InvalidArgument(where + "R: contains a NaN or infinite value");
   const double orthonormality = (R * R.transpose() - Mat3::Identity()).cwiseAbs().maxCoeff();
   if (orthonormality > kRotationTolerance) {

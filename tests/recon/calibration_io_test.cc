@@ -332,7 +332,10 @@ TEST(CalibrationIo, LongerDistortionModelsNeedZeroExtraCoefficients) {
 
 TEST(CalibrationIo, MissingImageSizeIsAnErrorUnlessTheCallerGivesOne) {
   const fs::path dir = testing::ScratchDir("calibration_sizes");
-  const std::vector<Camera> truth = TestCameras(2);
+  // Without distortion: the sizes given below put the principal point far from the centre, and
+  // the cameras' lens would fold inside such images (Camera::Validate).
+  std::vector<Camera> truth = TestCameras(2);
+  for (Camera& c : truth) c.dist.setZero();
   const std::string a = truth[0].name, b = truth[1].name;
   YamlDoc intri, extri;
   MakeDocs(truth, &intri, &extri);

@@ -170,6 +170,8 @@ TEST(Camera, UndistortCoversTheWholeImageOfRealLenses) {
     cam.height = lens.height;
     cam.K << lens.f, 0, 0.5 * (lens.width - 1), 0, lens.f, 0.5 * (lens.height - 1), 0, 0, 1;
     cam.dist = lens.dist;
+    // Their distortion does not fold inside the image, so they pass validation.
+    EXPECT_TRUE(cam.Validate().ok()) << cam.Validate().ToString();
     double worst = 0.0;
     for (double v = -0.5; v <= lens.height; v += lens.height / 20.0) {
       for (double u = -0.5; u <= lens.width; u += lens.width / 20.0) {
@@ -335,6 +337,14 @@ TEST(Camera, ValidateCatchesEachBadCase) {
       {"K last row", "K", [](Camera* c, double, double) { c->K(2, 2) = 2.0; }},
       {"K(1,0)", "K", [](Camera* c, double, double) { c->K(1, 0) = 1.0; }},
       {"infinite dist", "dist", [](Camera* c, double, double i) { c->dist[1] = i; }},
+      // Coefficients in the wrong units: r (1 - 2 r^2) turns back at r = 0.41, at a distorted
+      // radius of 0.27 (136 px), a third of the way to the 640 x 480 image's corners (0.80,
+      // 400 px).
+      {"distortion folding near the centre", "folds back",
+       [](Camera* c, double, double) { c->dist[0] = -2.0; }},
+      // A lens's coefficients read in another order, a large k3 where k2 belongs.
+      {"coefficients in another order", "folds back",
+       [](Camera* c, double, double) { c->dist << -0.3, 0, 0, 0, -20; }},
       {"NaN in R", "R", [](Camera* c, double n, double) { c->R(1, 1) = n; }},
       {"R scaled", "R", [](Camera* c, double, double) { c->R *= 1.00001; }},
       {"R sheared", "R", [](Camera* c, double, double) { c->R(0, 1) += 1e-5; }},
@@ -346,6 +356,16 @@ TEST(Camera, ValidateCatchesEachBadCase) {
     c.edit(&bad, nan, inf);
     ExpectError(bad.Validate(), {"camera 03", c.field}, c.what);
   }
+  // A strong barrel distortion whose fold lies beyond the image passes: r (1 - 0.5 r^2 + 0.2
+  // r^4) keeps rising past the corners' distorted radius of 0.80. So does one that folds near
+  // the corners, which a calibration pattern seldom reaches: r (1 - 0.5 r^2) turns back at a
+  // distorted radius of 0.54 (272 px), two thirds of the way to them.
+  Camera barrel = good;
+  barrel.dist << -0.5, 0.2, 0, 0, 0;
+  EXPECT_TRUE(barrel.Validate().ok()) << barrel.Validate().ToString();
+  Camera near_corners = good;
+  near_corners.dist << -0.5, 0, 0, 0, 0;
+  EXPECT_TRUE(near_corners.Validate().ok()) << near_corners.Validate().ToString();
   // Within tolerance: an R that is orthonormal to 1e-9 passes.
   Camera nearly = good;
   nearly.R(0, 1) += 1e-9;
