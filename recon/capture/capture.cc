@@ -218,7 +218,24 @@ struct CaptureJson {
   int end = 0;
   std::map<std::string, int> offsets;
   std::string notes;
+  std::vector<std::string> warnings;  // fields not read
 };
+
+// Edits (insertions, deletions, substitutions) between two strings.
+size_t EditDistance(const std::string& a, const std::string& b) {
+  std::vector<size_t> row(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    size_t diagonal = row[0];
+    row[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j) {
+      const size_t above = row[j];
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      diagonal = above;
+    }
+  }
+  return row[b.size()];
+}
 
 std::string JsonKind(const nlohmann::json& j) {
   if (j.is_number_integer()) return "an integer";
@@ -314,6 +331,31 @@ Status ReadCaptureJson(const fs::path& file, const std::set<std::string>& camera
     const auto& v = j["notes"];
     if (!v.is_string()) return field_error("notes", "a string", v);
     out->notes = v.get<std::string>();
+  }
+  // Fields not read: most likely a misspelt one, whose setting would be lost without a word.
+  const std::vector<std::string> read = {"fps", "up", "floor", "frame_range", "offsets", "notes"};
+  const std::vector<std::string> known_unread = {"format", "image_format"};
+  for (const auto& [key, value] : j.items()) {
+    if (std::find(read.begin(), read.end(), key) != read.end() ||
+        std::find(known_unread.begin(), known_unread.end(), key) != known_unread.end()) {
+      continue;
+    }
+    std::string closest;
+    size_t best = 3;  // a suggestion only within 2 edits, or where one name holds the other
+    const std::string lower = Lower(key);
+    for (const std::string& name : read) {
+      const size_t d =
+          lower.find(name) != std::string::npos || name.find(lower) != std::string::npos
+              ? 1
+              : EditDistance(lower, name);
+      if (d < best) {
+        best = d;
+        closest = name;
+      }
+    }
+    out->warnings.push_back(where + "field \"" + key + "\" is not read" +
+                            (closest.empty() ? "" : " (did you mean \"" + closest + "\"?)") +
+                            "; the fields read are fps, up, floor, frame_range, offsets, notes");
   }
   return Status::Ok();
 }
@@ -594,6 +636,7 @@ Result<Capture> Capture::Open(const fs::path& dir, const CaptureOptions& options
   }
   capture.fps_ = json.has_fps ? json.fps : (video_fps > 0 ? video_fps : 30.0);
   capture.notes_ = json.notes;
+  capture.warnings_ = json.warnings;
   return capture;
 }
 

@@ -15,7 +15,9 @@
 //      "frame_range": [0, 120],        the capture's frames [first, end)
 //      "offsets": {"01": 2},           per camera: its file n + offset shows capture frame n
 //      "notes": "..."}                 free text
-//     Other fields are ignored.
+//     Other fields are not read: each gives a warning (warnings()), with the known field it is
+//     closest to ("frame_offsets": did you mean "offsets"?); "format" and "image_format", which
+//     mocap synth writes, are known and not read.
 //
 // Capture frame n of camera c is its file (or video frame) number n + offset(c), counted from 0
 // in file-name order. Open() checks everything a run depends on before any frame is decoded:
@@ -90,6 +92,9 @@ class Capture {
   // the world, metres. capture.json's, else z = 0 (up z) or y = 0 (up y).
   const Eigen::Vector4d& floor_plane() const { return floor_; }
   const std::string& notes() const { return notes_; }  // capture.json's notes, default empty
+  // What Open() found questionable but not wrong enough to stop (capture.json fields it does not
+  // read), each naming the file and field; empty when all is well.
+  const std::vector<std::string>& warnings() const { return warnings_; }
   // The offset of camera `cam` (capture.json's offsets), default 0.
   int frame_offset(int cam) const;
   // Whether camera `cam` reads a video (else an image folder).
@@ -132,6 +137,7 @@ class Capture {
   UpAxis up_ = UpAxis::kZ;
   Eigen::Vector4d floor_ = Eigen::Vector4d(0, 0, 1, 0);
   std::string notes_;
+  std::vector<std::string> warnings_;
   bool has_masks_ = false;
 };
 

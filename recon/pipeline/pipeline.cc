@@ -156,6 +156,7 @@ Result<PipelineReport> RunPipeline(const PipelineOptions& options, const Progres
   MOCAP_ASSIGN_OR_RETURN(const Capture capture,
                          Capture::Open(options.capture_dir, options.capture));
   report.frames = capture.num_frames();
+  report.warnings = capture.warnings();
   progress.Report("load", 1.0,
                   std::to_string(capture.num_cameras()) + " cameras, " +
                       std::to_string(capture.num_frames()) + " frames");
@@ -184,7 +185,7 @@ Result<PipelineReport> RunPipeline(const PipelineOptions& options, const Progres
             {"cameras", capture.camera_names()},
             {"fps", capture.fps()},
             {"frames", capture.frame_indices()},
-            {"warnings", json::array()}};
+            {"warnings", report.warnings}};
   json timings = json::object();
 
   // Fit and personalise (or the finished fit of an earlier run).
@@ -264,6 +265,7 @@ Result<PipelineReport> RunPipeline(const PipelineOptions& options, const Progres
   j["stages_resumed"] = report.stages_resumed;
   report.artifacts.push_back("report.json");
   j["artifacts"] = report.artifacts;
+  report.warnings = j["warnings"].get<std::vector<std::string>>();
   MOCAP_RETURN_IF_ERROR(WriteFileAtomically(out / "report.json", j.dump(1) + "\n"));
   return report;
 }

@@ -54,6 +54,9 @@ struct PipelineReport {
   int frames = 0;                           // frames of the capture processed
   int valid_frames = 0;                     // kMotion: frames tracked with agreement
   double seconds = 0;                       // wall clock of the whole run
+  // What the run found questionable but went on with (the capture's, then the stages'), as
+  // report.json's warnings.
+  std::vector<std::string> warnings;
 };
 
 // Runs the pipeline. Errors name the input at fault (camera, frame, file, option); a cancelled

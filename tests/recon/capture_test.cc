@@ -554,6 +554,33 @@ TEST_F(CaptureTest, ReportsMalformedCaptureJson) {
   EXPECT_EQ(capture->floor_plane(), Eigen::Vector4d(0, 1, 0, -0.5));
   EXPECT_EQ(capture->notes(), "lab");
   EXPECT_DOUBLE_EQ(capture->fps(), 30.0);
+  EXPECT_TRUE(capture->warnings().empty());
+}
+
+// A field capture.json does not read is most likely misspelt: the capture opens, with a warning
+// naming the file, the field and the field it is closest to; the fields mocap synth writes but
+// nothing reads ("format", "image_format") give none.
+TEST_F(CaptureTest, WarnsOfCaptureJsonFieldsItDoesNotRead) {
+  const fs::path dir = Copy("json_fields");
+  WriteText(dir / "capture.json",
+            R"({"format": "mocap.capture/1", "image_format": "jpg", "fps": 30,
+                "frame_offsets": {"01": 1}, "FPS": 25, "Floor": [0, 0, 1, 0],
+                "operator": "jane"})");
+  auto capture = Capture::Open(dir);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  const std::vector<std::string>& w = capture->warnings();
+  ASSERT_EQ(w.size(), 4u);
+  const std::string file = (dir / "capture.json").string();
+  for (const std::string& m : w) EXPECT_PRED_FORMAT2(Contains, m, file);
+  // In the order of the field names (nlohmann's objects keep them sorted, capitals first).
+  EXPECT_PRED_FORMAT2(Contains, w[0], "field \"FPS\" is not read (did you mean \"fps\"?)");
+  EXPECT_PRED_FORMAT2(Contains, w[1], "field \"Floor\" is not read (did you mean \"floor\"?)");
+  EXPECT_PRED_FORMAT2(Contains, w[2],
+                      "field \"frame_offsets\" is not read (did you mean \"offsets\"?)");
+  EXPECT_PRED_FORMAT2(Contains, w[3], "field \"operator\" is not read; the fields read are");
+  // Nothing of the misspelt fields is taken: no offset, the fps that is spelt right.
+  EXPECT_EQ(capture->frame_offset(1), 0);
+  EXPECT_DOUBLE_EQ(capture->fps(), 30.0);
 }
 
 }  // namespace

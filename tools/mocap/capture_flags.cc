@@ -2,6 +2,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include <iostream>
 #include <sstream>
 
 namespace mocap::cli {
@@ -25,6 +26,10 @@ MaskSource ToMaskSource(const std::string& value) {
   if (value == "masks") return MaskSource::kMasks;
   if (value == "images") return MaskSource::kImages;
   return MaskSource::kAuto;
+}
+
+void PrintWarnings(const char* who, const std::vector<std::string>& warnings) {
+  for (const std::string& w : warnings) std::cerr << who << ": warning: " << w << "\n";
 }
 
 Result<CaptureOptions> ToCaptureOptions(const CaptureFlags& f) {

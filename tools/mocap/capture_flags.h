@@ -26,6 +26,9 @@ void AddCaptureFlags(CLI::App* cmd, CaptureFlags* flags);
 // Turns the flags into capture options ("--frames 10:20:2" -> first 10, end 20, step 2).
 Result<CaptureOptions> ToCaptureOptions(const CaptureFlags& flags);
 
+// Prints each warning to stderr as "WHO: warning: ...".
+void PrintWarnings(const char* who, const std::vector<std::string>& warnings);
+
 // Registers --masks-from auto|masks|images (default auto) on a subcommand.
 void AddMasksFromFlag(CLI::App* cmd, std::string* value);
 // The mask source a --masks-from value names (checked by the flag: anything else is auto).

@@ -80,6 +80,7 @@ void AddFitCommand(CLI::App& app, Context& context) {
       context.exit_code = 1;
       return;
     }
+    PrintWarnings("mocap fit", capture->warnings());
     TerminalProgress progress(context.cancel);
     auto report = RunFit(*capture, o, *out, progress.sink());
     progress.Finish();

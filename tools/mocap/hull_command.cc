@@ -94,6 +94,7 @@ void AddHullCommand(CLI::App& app, Context& context) {
       context.exit_code = 1;
       return;
     }
+    PrintWarnings("mocap hull", capture->warnings());
     TerminalProgress progress(context.cancel);
     auto report = WriteHulls(*capture, o, *out, progress.sink());
     progress.Finish();

@@ -26,6 +26,7 @@ int RunPipelineOnTerminal(const PipelineOptions& options, Context& context, cons
     }
     return 1;
   }
+  PrintWarnings(who, report->warnings);
   std::printf("%s: %d frames", who, report->frames);
   if (options.kind == PipelineKind::kMotion) {
     std::printf(", %d valid (%.1f%%)", report->valid_frames,

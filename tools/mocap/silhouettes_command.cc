@@ -87,6 +87,7 @@ void AddSilhouettesCommand(CLI::App& app, Context& context) {
       context.exit_code = 1;
       return;
     }
+    PrintWarnings("mocap silhouettes", capture->warnings());
     SilhouetteStageOptions o = *opts;
     o.use_plates = !*no_plates;
     if (*no_repair) o.repair.enabled = false;
