@@ -24,6 +24,14 @@
 namespace mocap {
 namespace {
 
+// A volume in litres for messages: 0.1 L steps from 1 L up, 0.001 L below.
+std::string Litres(double cubic_metres) {
+  const double l = cubic_metres * 1000;
+  char text[64];
+  std::snprintf(text, sizeof text, std::abs(l) >= 1 ? "%.1f" : "%.3f", l);
+  return text;
+}
+
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 using json = nlohmann::json;
@@ -213,7 +221,7 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
       continue;
     }
     if (c.hull.volume < options.min_volume || c.hull.volume > options.max_volume) {
-      c.why_not = "hull volume " + std::to_string(c.hull.volume * 1000) + " L";
+      c.why_not = "hull volume " + Litres(c.hull.volume) + " L";
       continue;
     }
     c.height = HeightAboveFloor(c.hull.mesh, capture.floor_plane());
@@ -239,8 +247,8 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
       if (why.size() < 200) why += " frame " + std::to_string(c.frame) + ": " + c.why_not + ";";
     }
     return FailedPrecondition("fit: no frame has a hull of one person's volume (" +
-                              std::to_string(options.min_volume * 1000) + " to " +
-                              std::to_string(options.max_volume * 1000) + " L):" + why);
+                              Litres(options.min_volume) + " to " + Litres(options.max_volume) +
+                              " L):" + why);
   }
   const int desc_size = candidates[usable.front()].descriptor.size();
   Eigen::VectorXd scale = Eigen::VectorXd::Zero(desc_size);

@@ -414,6 +414,10 @@ TEST(FitStageTest, CaptureWithoutAPersonIsAClearError) {
   ASSERT_FALSE(report.ok());
   EXPECT_NE(report.status().message().find("no frame has a hull"), std::string::npos)
       << report.status().ToString();
+  // The plausible volumes in litres as a person reads them, and why each frame was left out.
+  EXPECT_NE(report.status().message().find("(20.0 to 250.0 L): frame 0: no hull;"),
+            std::string::npos)
+      << report.status().ToString();
   EXPECT_FALSE(fs::exists(so.out_dir / "fit" / "body.glb"));
 }
 
