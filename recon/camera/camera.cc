@@ -153,9 +153,10 @@ Status CheckDistortionUnfolded(const Camera& c) {
   auto px = [&](double r) { return FormatNumber(std::round(r * focal)); };
   const std::string coefficients =
       "(k1 " + FormatNumber(k1) + ", k2 " + FormatNumber(k2) + ", k3 " + FormatNumber(k3) + ")";
-  // Out from the centre in steps of a thousandth of the corner's radius, as far as a view of
-  // 89 degrees off the axis (tan 89 = 57).
-  const double step = corner / 1000, far = std::max(57.3, 2 * corner);
+  // Out from the centre in steps of 1/200 of the corner's radius (Validate runs wherever cameras
+  // are taken in, the pose refinement's every call among them), as far as a view of 89 degrees
+  // off the axis (tan 89 = 57).
+  const double step = corner / 200, far = std::max(57.3, 2 * corner);
   for (double r = step; r <= far; r += step) {
     if (radial(r) >= needed) return Status::Ok();
     if (!(slope(r) > 0)) {
