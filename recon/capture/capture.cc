@@ -335,6 +335,8 @@ Status ReadCaptureJson(const fs::path& file, const std::set<std::string>& camera
   // Fields not read: most likely a misspelt one, whose setting would be lost without a word.
   const std::vector<std::string> read = {"fps", "up", "floor", "frame_range", "offsets", "notes"};
   const std::vector<std::string> known_unread = {"format", "image_format"};
+  std::string read_list;
+  for (const std::string& name : read) read_list += (read_list.empty() ? "" : ", ") + name;
   for (const auto& [key, value] : j.items()) {
     if (std::find(read.begin(), read.end(), key) != read.end() ||
         std::find(known_unread.begin(), known_unread.end(), key) != known_unread.end()) {
@@ -355,7 +357,7 @@ Status ReadCaptureJson(const fs::path& file, const std::set<std::string>& camera
     }
     out->warnings.push_back(where + "field \"" + key + "\" is not read" +
                             (closest.empty() ? "" : " (did you mean \"" + closest + "\"?)") +
-                            "; the fields read are fps, up, floor, frame_range, offsets, notes");
+                            "; the fields read are " + read_list);
   }
   return Status::Ok();
 }
