@@ -8,6 +8,7 @@
 #include <OpenMesh/Core/IO/MeshIO.hh>
 #include <OpenMesh/Core/IO/importer/ImporterT.hh>
 #include <OpenMesh/Core/Mesh/TriMesh_ArrayKernelT.hh>
+#include <OpenMesh/Core/System/omstream.hh>
 #pragma GCC diagnostic pop
 
 #include <algorithm>
@@ -322,6 +323,13 @@ Status WriteMesh(const TriMesh& mesh, const fs::path& path, const MeshWriteOptio
     opt += OpenMesh::IO::Options::Binary;
     opt += OpenMesh::IO::Options::LSB;
   }
+  // OpenMesh's information log ("[OBJWriter] : write file") off, once: the commands print
+  // what they wrote themselves. Its error stream stays on.
+  static const bool log_off = [] {
+    omlog().disable();
+    return true;
+  }();
+  (void)log_off;
   bool ok = false;
   try {
     // 9 significant digits restore a float exactly.
