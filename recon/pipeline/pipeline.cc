@@ -1,5 +1,6 @@
 #include "recon/pipeline/pipeline.h"
 
+#include <algorithm>
 #include <chrono>
 #include <fstream>
 #include <sstream>
@@ -44,6 +45,8 @@ Result<FitStageReport> ReadFit(const fs::path& out_dir) {
       fr.frame = f.at("frame").get<int>();
       const std::vector<double> q = f.at("pose").get<std::vector<double>>();
       fr.q = Eigen::Map<const Eigen::VectorXd>(q.data(), static_cast<Eigen::Index>(q.size()));
+      // The agreement of the pose (0 where an older fit.json has none: unknown).
+      if (f.contains("silhouette")) fr.score.mean_iou = f["silhouette"].value("mean_iou", 0.0);
       if (fr.q.size() != report.body.skeleton.num_dofs()) {
         return DataLoss(path.string() + ": frames[].pose of frame " + std::to_string(fr.frame) +
                         " has " + std::to_string(fr.q.size()) + " entries, body.glb's skeleton " +
@@ -56,6 +59,18 @@ Result<FitStageReport> ReadFit(const fs::path& out_dir) {
   }
   if (report.frames.empty()) return DataLoss(path.string() + ": no fitted frames");
   return report;
+}
+
+// The median mean IoU of the fitted frames' poses, 0 when none is known.
+double MedianFitIou(const FitStageReport& fit) {
+  std::vector<double> ious;
+  for (const FitFrameReport& f : fit.frames) {
+    if (f.score.mean_iou > 0 && f.score.mean_iou <= 1) ious.push_back(f.score.mean_iou);
+  }
+  if (ious.empty()) return 0;
+  std::sort(ious.begin(), ious.end());
+  const size_t m = ious.size() / 2;
+  return ious.size() % 2 == 1 ? ious[m] : 0.5 * (ious[m - 1] + ious[m]);
 }
 
 json TrackJson(const TrackStageReport& t, const BodyModel& body) {
@@ -100,6 +115,7 @@ json TrackJson(const TrackStageReport& t, const BodyModel& body) {
           {"dof_names", body.skeleton.DofNames()},
           {"joint_names", joint_names},
           {"floor", {t.floor[0], t.floor[1], t.floor[2], t.floor[3]}},
+          {"lost_below_iou", t.lost_below_iou},
           {"valid_frames", t.valid_frames},
           {"key_frames", t.key_frames},
           {"timings_s",
@@ -225,6 +241,7 @@ Result<PipelineReport> RunPipeline(const PipelineOptions& options, const Progres
     std::vector<std::pair<int, Eigen::VectorXd>> initial;
     for (const FitFrameReport& f : fit.frames) initial.emplace_back(f.frame, f.q);
     TrackStageOptions track_options = options.track;
+    track_options.fit_iou = MedianFitIou(fit);
     if (options.write_hulls) track_options.write_hulls_to = out / "hulls";
     const auto track_start = Clock::now();
     MOCAP_ASSIGN_OR_RETURN(const TrackStageReport track,
@@ -232,6 +249,7 @@ Result<PipelineReport> RunPipeline(const PipelineOptions& options, const Progres
     report.stages_run.push_back("track");
     timings["track"] = Seconds(track_start);
     report.valid_frames = track.valid_frames;
+    report.lost_below_iou = track.lost_below_iou;
     if (options.write_hulls) {
       for (const TrackFrameReport& f : track.frames) {
         report.artifacts.push_back("hulls/" + FrameName(f.frame) + ".ply");

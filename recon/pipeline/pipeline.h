@@ -53,6 +53,7 @@ struct PipelineReport {
   std::vector<std::string> artifacts;       // files written, relative to out_dir
   int frames = 0;                           // frames of the capture processed
   int valid_frames = 0;                     // kMotion: frames tracked with agreement
+  double lost_below_iou = 0;                // kMotion: the mean IoU below which a frame was lost
   double seconds = 0;                       // wall clock of the whole run
   // What the run found questionable but went on with (the capture's, then the stages'), as
   // report.json's warnings.

@@ -220,6 +220,10 @@ Status TrackStageOptions::Validate() const {
   }
   if (!(lost_iou >= 0 && lost_iou <= rekey_iou))
     return bad("lost_iou", "must be in [0, rekey_iou]");
+  if (!(lost_fraction_of_fit >= 0 && lost_fraction_of_fit <= 1)) {
+    return bad("lost_fraction_of_fit", "must be in [0, 1] (0: lost_iou alone)");
+  }
+  if (!(fit_iou >= 0 && fit_iou <= 1)) return bad("fit_iou", "must be in [0, 1] (0: unknown)");
   if (!(key_frame_margin >= 0 && std::isfinite(key_frame_margin))) {
     return bad("key_frame_margin", "must be finite and >= 0");
   }
@@ -303,6 +307,8 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
   TrackStageReport report;
   report.cameras = capture.camera_names();
   report.floor = capture.floor_plane();
+  const double lost_below = options.LostBelowIou();
+  report.lost_below_iou = lost_below;
   Eigen::Vector3d floor_n = report.floor.head<3>();
   const double floor_len = floor_n.norm();
   if (!(floor_len > 0)) return InvalidArgument("track: the capture's floor plane has no normal");
@@ -770,7 +776,7 @@ Result<TrackStageReport> RunTrack(const Capture& capture, const BodyModel& body,
     fr.q = q;
     fr.view_iou = s.view_iou;
     fr.mean_iou = s.mean_iou;
-    fr.valid = s.mean_iou >= options.lost_iou;
+    fr.valid = s.mean_iou >= lost_below;
     if (fr.valid) {
       need_init = false;
     } else {

@@ -8,7 +8,8 @@
 // n^T p = d (§4.2), and at the place along the floor where the contact began (so it does not
 // slide) until the data pull it more than contact_release away or contact_lift off the floor. The
 // frame's agreement with the masks is measured by rendering the posed model; a frame below
-// `lost_iou` is marked invalid and the next one re-initialises: the global fit
+// `lost_iou` (or below a fraction of the fitted frames' agreement, where the masks allow less)
+// is marked invalid and the next one re-initialises: the global fit
 // (recon/fit/pose_init.h) and the pose tracked on from the lost frame are both found, and the one
 // of lower silhouette cost is kept.
 //
@@ -21,6 +22,7 @@
 // key frame.
 #pragma once
 
+#include <algorithm>
 #include <filesystem>
 #include <vector>
 
@@ -113,8 +115,26 @@ struct TrackStageOptions {
   // 18.8 / 19.0 / 19.0 (its worst frame 52.5 -> 31.0 at 0.03); the 12_03 and 02_02 clips the
   // same at 0.03, and the real demo (100 frames) the same 9 of 22 key frames replaced.
   double key_frame_margin = 0.03;
-  // Mean silhouette IoU below which a frame is lost (valid: false), in [0, rekey_iou]; 0.7.
+  // Mean silhouette IoU below which a frame is lost (valid: false), in [0, rekey_iou]; 0.7;
   double lost_iou = 0.7;
+  // ... or, when the fitted frames' own poses agree less with their masks (fit_iou below: a
+  // learned background, loose clothing), below this fraction of their median agreement, if that
+  // is lower; in [0, 1], 0 = lost_iou alone; default 0.85. The masks bound the agreement that
+  // any pose reaches: on the Pose2Sim demo (learned background) the fitted frames' median is
+  // 0.75 and well-tracked frames score 0.70-0.81, so 0.7 alone marked frames lost that agree as
+  // well as the fit's own; 0.85 of the median (0.64 there) marks a frame lost when it falls
+  // clearly below what the masks allow. The synthetic captures' fits score 0.9 and more, where
+  // lost_iou is the lower and decides.
+  double lost_fraction_of_fit = 0.85;
+  // The median mean IoU of the fitted frames' poses on the personalised body (FitFrameReport's
+  // score), in [0, 1], 0 = unknown (lost_iou alone); the pipeline sets it from the fit.
+  double fit_iou = 0;
+  // The IoU below which a frame is lost under the two rules above.
+  double LostBelowIou() const {
+    return fit_iou > 0 && lost_fraction_of_fit > 0
+               ? std::min(lost_iou, lost_fraction_of_fit * fit_iou)
+               : lost_iou;
+  }
   // Damping of the constant-velocity prediction, in [0, 1]: 0 = the last pose, 1 = full
   // velocity; default 0.7.
   double prediction_damping = 0.7;
@@ -193,7 +213,7 @@ struct TrackStageOptions {
 
 struct TrackFrameReport {
   int frame = 0;           // capture frame number
-  bool valid = true;       // tracked with agreement (mean IoU >= lost_iou)
+  bool valid = true;       // tracked with agreement (mean IoU >= TrackStageOptions::LostBelowIou())
   bool key_frame = false;  // re-fitted from scratch
   // At a key frame whose pose replaced the tracked one: the frames since the last key frame its
   // correction was spread over (0 otherwise).
@@ -247,6 +267,7 @@ struct TrackStageReport {
   std::vector<std::string> cameras;
   std::vector<TrackFrameReport> frames;                 // one per capture frame read, in order
   Eigen::Vector4d floor = Eigen::Vector4d(0, 0, 1, 0);  // the floor plane used
+  double lost_below_iou = 0;  // frames below this mean IoU were lost (LostBelowIou)
   int valid_frames = 0;
   int key_frames = 0;
   double seconds = 0;

@@ -556,6 +556,47 @@ TEST(TrackStageTest, PoorAgreementDoesNotReKeyEveryFrame) {
   EXPECT_LE(acc.mpjpe, 0.030);
 }
 
+// Where the fitted frames' own poses agree less with their masks than lost_iou asks (here
+// lost_iou is set above every frame's agreement, as poor masks would leave it), a frame is lost
+// only below lost_fraction_of_fit of the fit's median agreement: the frames tracked as well as
+// the fit's stay valid. Each frame's mark follows the threshold the report gives.
+TEST(TrackStageTest, LostFramesAreJudgedAgainstTheFitsOwnAgreement) {
+  const fs::path& dir = SharedCapture();
+  CaptureOptions co;
+  co.end_frame = 6;
+  auto capture = Capture::Open(dir, co);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  auto fit = FitFourFrames(*capture, dir);
+  ASSERT_TRUE(fit.ok()) << fit.status().ToString();
+  std::vector<double> ious;
+  std::vector<std::pair<int, Eigen::VectorXd>> initial;
+  for (const FitFrameReport& f : fit->frames) {
+    ious.push_back(f.score.mean_iou);
+    initial.emplace_back(f.frame, f.q);
+  }
+  std::sort(ious.begin(), ious.end());
+  const double median = 0.5 * (ious[ious.size() / 2] + ious[(ious.size() - 1) / 2]);
+  TrackStageOptions to;
+  to.rekey_iou = 1.0;
+  to.lost_iou = 0.995;
+  EXPECT_DOUBLE_EQ(to.LostBelowIou(), 0.995);  // no fit agreement known: lost_iou alone
+  to.fit_iou = median;
+  EXPECT_DOUBLE_EQ(to.LostBelowIou(), to.lost_fraction_of_fit * median);
+  auto track = RunTrack(*capture, fit->body, initial, to);
+  ASSERT_TRUE(track.ok()) << track.status().ToString();
+  std::printf("fit median IoU %.3f, lost below %.3f\n", median, track->lost_below_iou);
+  EXPECT_DOUBLE_EQ(track->lost_below_iou, to.lost_fraction_of_fit * median);
+  int below_lost_iou = 0;
+  for (const TrackFrameReport& f : track->frames) {
+    std::printf("  frame %d: IoU %.3f%s\n", f.frame, f.mean_iou, f.valid ? "" : " lost");
+    EXPECT_EQ(f.valid, f.mean_iou >= track->lost_below_iou) << "frame " << f.frame;
+    if (f.mean_iou < to.lost_iou) ++below_lost_iou;
+  }
+  // Every frame falls below lost_iou, and all track as well as the fit: none is lost.
+  EXPECT_EQ(below_lost_iou, static_cast<int>(track->frames.size()));
+  EXPECT_EQ(track->valid_frames, static_cast<int>(track->frames.size()));
+}
+
 // A copy of the capture `src` whose frame i shows its frame source[i] (images, masks, truth):
 // cuts in the motion where source jumps.
 fs::path SplicedCapture(const fs::path& src, const std::string& name,
@@ -772,6 +813,12 @@ TEST(TrackStageTest, BadOptionsAndPosesAreClearErrors) {
   o.lost_iou = 0.9;
   o.rekey_iou = 0.8;
   EXPECT_NE(o.Validate().message().find("lost_iou"), std::string::npos) << o.Validate().message();
+  o = TrackStageOptions();
+  o.lost_fraction_of_fit = 1.5;
+  EXPECT_NE(o.Validate().message().find("lost_fraction_of_fit"), std::string::npos);
+  o = TrackStageOptions();
+  o.fit_iou = -0.1;
+  EXPECT_NE(o.Validate().message().find("fit_iou"), std::string::npos);
   o = TrackStageOptions();
   o.key_frame_interval = 1;
   EXPECT_NE(o.Validate().message().find("key_frame_interval"), std::string::npos);

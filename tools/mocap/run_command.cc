@@ -29,8 +29,8 @@ int RunPipelineOnTerminal(const PipelineOptions& options, Context& context, cons
   PrintWarnings(who, report->warnings);
   std::printf("%s: %d frames", who, report->frames);
   if (options.kind == PipelineKind::kMotion) {
-    std::printf(", %d valid (%.1f%%)", report->valid_frames,
-                100.0 * report->valid_frames / std::max(1, report->frames));
+    std::printf(", %d valid (%.1f%%; lost below mean IoU %.2f)", report->valid_frames,
+                100.0 * report->valid_frames / std::max(1, report->frames), report->lost_below_iou);
   }
   std::printf(" in %.1f s (%.1f frames/s)\n", report->seconds,
               report->frames / std::max(1e-9, report->seconds));
@@ -99,6 +99,11 @@ void AddRunCommand(CLI::App& app, Context& context) {
       ->capture_default_str();
   cmd->add_option("--lost-iou", opts->track.lost_iou,
                   "mean silhouette IoU below which a frame is marked lost")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+  cmd->add_option("--lost-fraction", opts->track.lost_fraction_of_fit,
+                  "... or, if lower, this fraction of the fitted frames' median IoU (masks that "
+                  "no pose agrees with well; 0: --lost-iou alone)")
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   cmd->add_flag("--no-contacts", *no_contacts, "do not hold feet to the floor");
