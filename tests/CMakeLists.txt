@@ -43,6 +43,8 @@ set_tests_properties(cli_test PROPERTIES TIMEOUT 300)
 mocap_add_test(recon_visual_hull_test SOURCES recon/visual_hull_test.cc DEPS mocap_recon)
 mocap_add_test(recon_real_hull_test SOURCES recon/real_hull_test.cc DEPS mocap_recon)
 mocap_add_test(recon_real_fit_test SOURCES recon/real_fit_test.cc DEPS mocap_recon)
+mocap_add_test(recon_real_run_test SOURCES recon/real_run_test.cc
+  DEPS mocap_recon nlohmann_json::nlohmann_json)
 mocap_add_test(recon_silhouette_score_test SOURCES recon/silhouette_score_test.cc DEPS mocap_recon)
 mocap_add_test(recon_pose_refine_test SOURCES recon/pose_refine_test.cc DEPS mocap_recon)
 mocap_add_test(recon_pose_init_test SOURCES recon/pose_init_test.cc DEPS mocap_recon)
