@@ -7,6 +7,7 @@
 #include <fstream>
 #include <limits>
 #include <memory>
+#include <sstream>
 #include <utility>
 
 #include <Eigen/Eigenvalues>
@@ -588,6 +589,38 @@ Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& opt
                     {"total", report.seconds}};
   MOCAP_RETURN_IF_ERROR(WriteText(out_dir / "fit.json", j.dump(1) + "\n"));
   return report;
+}
+
+double MedianFitIou(const FitStageReport& fit) {
+  std::vector<double> ious;
+  for (const FitFrameReport& f : fit.frames) {
+    if (f.score.mean_iou > 0 && f.score.mean_iou <= 1) ious.push_back(f.score.mean_iou);
+  }
+  if (ious.empty()) return 0;
+  std::sort(ious.begin(), ious.end());
+  const size_t m = ious.size() / 2;
+  return ious.size() % 2 == 1 ? ious[m] : 0.5 * (ious[m - 1] + ious[m]);
+}
+
+std::string PoorMaskAgreementWarning(const Capture& capture, MaskSource source,
+                                     const FitStageReport& fit) {
+  const double iou = MedianFitIou(fit);
+  if (!(iou > 0 && iou < kPoorFitIou)) return "";
+  std::ostringstream w;
+  w.precision(2);
+  w << std::fixed << "the fitted body agrees with the masks at a median IoU of " << iou
+    << " over its fitted frames (synthetic captures with realistic noise: 0.87 to 0.94); ";
+  if (capture.has_masks() && source != MaskSource::kImages) {
+    w << "check the capture's masks/ against its images";
+  } else if (capture.has_backgrounds()) {
+    w << "the masks come from differencing against background/: check that the plates match "
+         "the frames (lighting, a camera moved)";
+  } else {
+    w << "the masks come from a background learned over the frames read (no background/ "
+         "plates), which takes in a subject who stands still through much of them; plates, or "
+         "more frames with the subject moving, give better masks";
+  }
+  return w.str();
 }
 
 }  // namespace mocap

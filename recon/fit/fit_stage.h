@@ -134,4 +134,20 @@ struct FitStageReport {
 Result<FitStageReport> RunFit(const Capture& capture, const FitStageOptions& options,
                               const std::filesystem::path& out_dir, const Progress& progress = {});
 
+// The median mean IoU of the fitted frames' poses (FitFrameReport::score), 0 when none is known.
+double MedianFitIou(const FitStageReport& fit);
+
+// Below this median IoU of the fitted frames, the masks agree poorly with any pose: the accuracy
+// benchmark's synthetic captures (realistic noise, one with a corrupted mask a frame) fit at
+// 0.87-0.94, the Pose2Sim demo's learned masks at 0.75, and at 0.63 when the background is
+// learned from its first 60 frames alone, where the subject mostly stands and is in part taken
+// for background.
+inline constexpr double kPoorFitIou = 0.8;
+
+// A warning, when MedianFitIou(fit) is below kPoorFitIou, that says so and where the masks came
+// from (the capture's masks/, its background/ plates, or a learned background, as `source` and
+// the capture have it) with what to check; empty otherwise.
+std::string PoorMaskAgreementWarning(const Capture& capture, MaskSource source,
+                                     const FitStageReport& fit);
+
 }  // namespace mocap

@@ -61,18 +61,6 @@ Result<FitStageReport> ReadFit(const fs::path& out_dir) {
   return report;
 }
 
-// The median mean IoU of the fitted frames' poses, 0 when none is known.
-double MedianFitIou(const FitStageReport& fit) {
-  std::vector<double> ious;
-  for (const FitFrameReport& f : fit.frames) {
-    if (f.score.mean_iou > 0 && f.score.mean_iou <= 1) ious.push_back(f.score.mean_iou);
-  }
-  if (ious.empty()) return 0;
-  std::sort(ious.begin(), ious.end());
-  const size_t m = ious.size() / 2;
-  return ious.size() % 2 == 1 ? ious[m] : 0.5 * (ious[m - 1] + ious[m]);
-}
-
 json TrackJson(const TrackStageReport& t, const BodyModel& body) {
   json frames = json::array();
   for (const TrackFrameReport& f : t.frames) {
@@ -226,6 +214,10 @@ Result<PipelineReport> RunPipeline(const PipelineOptions& options, const Progres
     report.stages_run.push_back("fit");
   }
   timings["fit"] = Seconds(fit_start);
+  if (const std::string w = PoorMaskAgreementWarning(capture, options.fit.masks_from, fit);
+      !w.empty()) {
+    j["warnings"].push_back(w);
+  }
   for (const char* f : {"body.glb", "body.obj", "fit.json"}) report.artifacts.push_back(f);
   {
     std::vector<int> frames;

@@ -123,8 +123,8 @@ struct TrackStageOptions {
   // any pose reaches: on the Pose2Sim demo (learned background) the fitted frames' median is
   // 0.75 and well-tracked frames score 0.70-0.81, so 0.7 alone marked frames lost that agree as
   // well as the fit's own; 0.85 of the median (0.64 there) marks a frame lost when it falls
-  // clearly below what the masks allow. The synthetic captures' fits score 0.9 and more, where
-  // lost_iou is the lower and decides.
+  // clearly below what the masks allow. The accuracy benchmark's synthetic captures fit at
+  // 0.87-0.94, where lost_iou is the lower and decides.
   double lost_fraction_of_fit = 0.85;
   // The median mean IoU of the fitted frames' poses on the personalised body (FitFrameReport's
   // score), in [0, 1], 0 = unknown (lost_iou alone); the pipeline sets it from the fit.

@@ -421,5 +421,47 @@ TEST(FitStageTest, CaptureWithoutAPersonIsAClearError) {
   EXPECT_FALSE(fs::exists(so.out_dir / "fit" / "body.glb"));
 }
 
+// The warning of masks that agree poorly with the fitted body: only below kPoorFitIou (median of
+// the fitted frames), naming where the masks came from.
+TEST(FitStageTest, PoorMaskAgreementIsWarnedOfWithWhereTheMasksCameFrom) {
+  SynthOptions so;
+  so.out_dir = ScratchDir("fit_stage_test_agreement");
+  fs::remove_all(so.out_dir);
+  so.num_frames = 1;
+  so.rig.width = so.rig.height = 256;
+  so.rig.focal_length_px = 430.0 / 4;
+  so.write_truth_meshes = false;
+  auto synth = WriteSyntheticCapture(so);
+  ASSERT_TRUE(synth.ok()) << synth.status().ToString();
+  auto fit_of = [](std::vector<double> ious) {
+    FitStageReport r;
+    for (double iou : ious) {
+      FitFrameReport f;
+      f.score.mean_iou = iou;
+      r.frames.push_back(f);
+    }
+    return r;
+  };
+  EXPECT_DOUBLE_EQ(MedianFitIou(fit_of({0.9, 0.6, 0.75})), 0.75);
+  EXPECT_DOUBLE_EQ(MedianFitIou(fit_of({0.9, 0.6, 0.75, 0.7})), 0.725);
+  EXPECT_DOUBLE_EQ(MedianFitIou(fit_of({0, 0})), 0);  // unknown (an older fit.json)
+  auto capture = Capture::Open(so.out_dir);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  const FitStageReport poor = fit_of({0.9, 0.6, 0.75});
+  EXPECT_EQ(PoorMaskAgreementWarning(*capture, MaskSource::kAuto, fit_of({0.85, 0.9, 0.95})), "");
+  EXPECT_EQ(PoorMaskAgreementWarning(*capture, MaskSource::kAuto, fit_of({0, 0})), "");
+  const std::string given = PoorMaskAgreementWarning(*capture, MaskSource::kAuto, poor);
+  EXPECT_NE(given.find("median IoU of 0.75"), std::string::npos) << given;
+  EXPECT_NE(given.find("masks/"), std::string::npos) << given;
+  const std::string plates = PoorMaskAgreementWarning(*capture, MaskSource::kImages, poor);
+  EXPECT_NE(plates.find("differencing against background/"), std::string::npos) << plates;
+  fs::remove_all(so.out_dir / "masks");
+  fs::remove_all(so.out_dir / "background");
+  auto bare = Capture::Open(so.out_dir);
+  ASSERT_TRUE(bare.ok()) << bare.status().ToString();
+  const std::string learned = PoorMaskAgreementWarning(*bare, MaskSource::kAuto, poor);
+  EXPECT_NE(learned.find("background learned"), std::string::npos) << learned;
+}
+
 }  // namespace
 }  // namespace mocap

@@ -89,6 +89,15 @@ TEST(RealRun, TheDemoWalkIsTrackedThroughout) {
   std::printf("frames at or above lost_iou %.2f: %d\n", o.track.lost_iou, above_lost_iou);
   // Measured: 24 of 25 valid (frame 28, IoU 0.62, lost); lost_iou 0.7 alone would keep 19.
   EXPECT_GE(report->valid_frames, 23);
+  // The run says that its masks agree poorly with the body, and why such masks may.
+  bool warned = false;
+  for (const std::string& w : report->warnings) {
+    if (w.find("median IoU") != std::string::npos &&
+        w.find("background learned") != std::string::npos) {
+      warned = true;
+    }
+  }
+  EXPECT_TRUE(warned) << "no warning of the masks' agreement";
 
   // The motion: joints.json in the capture's frames, the pelvis at a standing adult's height
   // and travelling along the walkway, the ankles below it.

@@ -89,6 +89,10 @@ void AddFitCommand(CLI::App& app, Context& context) {
       context.exit_code = report.status().code() == StatusCode::kCancelled ? 130 : 1;
       return;
     }
+    if (const std::string w = PoorMaskAgreementWarning(*capture, o.masks_from, *report);
+        !w.empty()) {
+      PrintWarnings("mocap fit", {w});
+    }
     std::printf("stature %.3f m (hull estimate %.3f m)\n", report->stature,
                 report->stature_estimate);
     std::printf("%7s %9s %9s %10s %10s  %s\n", "frame", "mean IoU", "min IoU", "contour px",
