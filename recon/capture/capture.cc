@@ -547,6 +547,8 @@ Result<Capture> Capture::Open(const fs::path& dir, const CaptureOptions& options
       any = true;
     }
   }
+  capture.recording_first_ = first;
+  capture.recording_end_ = end;
   const std::string range_origin = json.has_range ? json_path.string() + "'s frame_range" : "";
   if (options.first_frame >= 0) {
     if (json.has_range && options.first_frame < first) {
@@ -693,11 +695,25 @@ fs::path Capture::MaskPath(int cam, int k) const {
 
 Result<cv::Mat> Capture::Image(int cam, int k) const {
   MOCAP_RETURN_IF_ERROR(CheckCamIndex(cam, k));
+  return RecordingImage(cam, frames_[k]);
+}
+
+Result<cv::Mat> Capture::RecordingImage(int cam, int frame) const {
+  if (cam < 0 || cam >= num_cameras()) {
+    return OutOfRange("camera index " + std::to_string(cam) + " is outside [0, " +
+                      std::to_string(num_cameras()) + ")");
+  }
   Source& s = *sources_[cam];
   const Camera& camera = cameras_[cam];
-  const int frame = frames_[k];
   const int file_frame = frame + s.offset;
-  const fs::path file = ImagePath(cam, k);
+  const int count = s.video ? s.video_frames : static_cast<int>(s.images.size());
+  if (file_frame < 0 || file_frame >= count) {
+    return OutOfRange(Where(s.name, frame, s.video ? s.video_path : dir_ / "images" / s.name) +
+                      "needs " + (s.video ? "video frame " : "file number ") +
+                      std::to_string(file_frame) + ", but there are " + std::to_string(count) +
+                      (s.video ? " frames" : " images"));
+  }
+  const fs::path file = s.video ? s.video_path : s.images[static_cast<size_t>(file_frame)];
   const std::string context = Context(camera.name, frame, file);
   const std::string where = context + ": ";
   cv::Mat image;

@@ -85,6 +85,10 @@ class Capture {
   // Capture frame numbers of the selected frames, increasing.
   const std::vector<int>& frame_indices() const { return frames_; }
   int frame_index(int k) const { return frames_.at(k); }
+  // The recording's frames, [recording_first(), recording_end()): capture.json's frame_range,
+  // else the frames every selected camera has, whatever the options select from them.
+  int recording_first() const { return recording_first_; }
+  int recording_end() const { return recording_end_; }
 
   double fps() const { return fps_; }     // capture.json's, else the first video's, else 30
   UpAxis up_axis() const { return up_; }  // capture.json's, default z
@@ -111,6 +115,11 @@ class Capture {
   // that end early) name the camera, the capture frame and the file. Safe to call from several
   // threads; calls for one video camera are serialised.
   Result<cv::Mat> Image(int cam, int k) const;
+  // Capture frame `frame` of camera `cam`, selected or not, as Image() reads it (a background
+  // learned from the whole recording reads frames outside the selection). Open() checked the
+  // selected frames' files only: OutOfRange when the camera has no such frame, DataLoss for a
+  // file that does not decode.
+  Result<cv::Mat> RecordingImage(int cam, int frame) const;
   // The mask of frame k of camera `cam`: 8-bit, one channel, as stored (0 background, > 0
   // person), the calibration's size. FailedPrecondition when the capture has no masks.
   Result<cv::Mat> Mask(int cam, int k) const;
@@ -133,6 +142,7 @@ class Capture {
   std::vector<Camera> cameras_;
   std::vector<std::unique_ptr<Source>> sources_;  // parallel to cameras_
   std::vector<int> frames_;
+  int recording_first_ = 0, recording_end_ = 0;
   double fps_ = 30.0;
   UpAxis up_ = UpAxis::kZ;
   Eigen::Vector4d floor_ = Eigen::Vector4d(0, 0, 1, 0);

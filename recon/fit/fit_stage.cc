@@ -616,9 +616,9 @@ std::string PoorMaskAgreementWarning(const Capture& capture, MaskSource source,
     w << "the masks come from differencing against background/: check that the plates match "
          "the frames (lighting, a camera moved)";
   } else {
-    w << "the masks come from a background learned over the frames read (no background/ "
-         "plates), which takes in a subject who stands still through much of them; plates, or "
-         "more frames with the subject moving, give better masks";
+    w << "the masks come from a learned background (no background/ plates), which takes in a "
+         "subject who stands still through much of the recording; plates, or a recording with "
+         "more of the subject moving, give better masks";
   }
   return w.str();
 }

@@ -139,9 +139,9 @@ double MedianFitIou(const FitStageReport& fit);
 
 // Below this median IoU of the fitted frames, the masks agree poorly with any pose: the accuracy
 // benchmark's synthetic captures (realistic noise, one with a corrupted mask a frame) fit at
-// 0.87-0.94, the Pose2Sim demo's learned masks at 0.75, and at 0.63 when the background is
-// learned from its first 60 frames alone, where the subject mostly stands and is in part taken
-// for background.
+// 0.87-0.94, the Pose2Sim demo's learned masks at 0.75, and its first 60 frames at 0.69 (0.63
+// with the background learned from those frames alone, where the subject mostly stands and is
+// in part taken for background).
 inline constexpr double kPoorFitIou = 0.8;
 
 // A warning, when MedianFitIou(fit) is below kPoorFitIou, that says so and where the masks came

@@ -101,7 +101,11 @@ Result<std::unique_ptr<SilhouetteSource>> SilhouetteSource::Create(
       impl->methods[c] = "plate";
       continue;
     }
-    const int n = capture.num_frames();
+    // The capture frames to sample from: the recording's, or the selected ones.
+    const int first = options.learn_from_selection ? 0 : capture.recording_first();
+    const int n = options.learn_from_selection
+                      ? capture.num_frames()
+                      : capture.recording_end() - capture.recording_first();
     const int samples = std::min(n, options.learn_frames);
     // A model that remembers exactly the frames it learns from: a longer history dilutes them
     // with the initial state.
@@ -111,18 +115,38 @@ Result<std::unique_ptr<SilhouetteSource>> SilhouetteSource::Create(
       learned.clean.refine_band = options.lossy_refine_band;
     }
     MOCAP_ASSIGN_OR_RETURN(impl->models[c], BackgroundModel::Create(learned));
+    int learned_from = 0;
+    Status unread;  // the first frame outside the selection that could not be read
     for (int s = 0; s < samples; ++s) {
       if (progress.Cancelled()) return Cancelled("silhouettes: cancelled");
       const int k =
           samples > 1 ? static_cast<int>(static_cast<long>(s) * (n - 1) / (samples - 1)) : 0;
-      MOCAP_ASSIGN_OR_RETURN(const cv::Mat image, capture.Image(c, k));
-      MOCAP_RETURN_IF_ERROR(impl->models[c]->Learn(image).WithContext("camera " + name));
+      Result<cv::Mat> image =
+          options.learn_from_selection ? capture.Image(c, k) : capture.RecordingImage(c, first + k);
+      if (!image.ok()) {
+        // A selected frame must read (Open checked its file); one outside the selection may be
+        // what the selection leaves out on purpose, and is skipped.
+        const std::vector<int>& selected = capture.frame_indices();
+        if (options.learn_from_selection ||
+            std::binary_search(selected.begin(), selected.end(), first + k)) {
+          return image.status();
+        }
+        if (unread.ok()) unread = image.status();
+        continue;
+      }
+      MOCAP_RETURN_IF_ERROR(impl->models[c]->Learn(*image).WithContext("camera " + name));
+      ++learned_from;
+    }
+    if (learned_from == 0) {
+      return unread.WithContext("camera " + name + ": no frame to learn a background from");
     }
     // Before the next camera: a model that keeps its frames releases them here.
     MOCAP_RETURN_IF_ERROR(impl->models[c]->Finish().WithContext("camera " + name));
     impl->methods[c] = "learned";
-    progress.Report("background", static_cast<double>(c + 1) / nc,
-                    "camera " + name + ": learned from " + std::to_string(samples) + " frames");
+    progress.Report(
+        "background", static_cast<double>(c + 1) / nc,
+        "camera " + name + ": learned from " + std::to_string(learned_from) + " frames" +
+            (options.learn_from_selection ? "" : " of the recording's " + std::to_string(n)));
   }
   return std::unique_ptr<SilhouetteSource>(new SilhouetteSource(std::move(impl)));
 }

@@ -59,6 +59,15 @@ struct SilhouetteStageOptions {
   BackgroundModelOptions learned;  // the learned model, for cameras without a plate
   bool use_plates = true;          // use background/ plates where present, default true
   int learn_frames = 60;  // frames sampled evenly over the capture to learn from, default 60
+  // Where those frames are sampled: over the whole recording (Capture::recording_first() to
+  // recording_end(), whatever frames the run reads), or, with this set, over the frames read
+  // only. Default off: a background is the rig's, not the clip's, and a short clip shows the
+  // subject at much the same places in all its frames. A frame outside the selection that does
+  // not read is skipped. On the Pose2Sim demo, frames 0-59 every other one (the subject
+  // standing through most of them; mocap run, 5 fit frames) fitted at a median IoU of 0.63 with
+  // 24 of 30 frames valid when learned from those 30 frames, at 0.69 with all 30 valid when
+  // learned over the demo's 100 (tests/recon/real_run_test.cc).
+  bool learn_from_selection = false;
   // Boundary refinement (SilhouetteOptions::refine_band) for cameras whose frames are lossy:
   // JPEG images and videos store colour at half resolution, so that differencing grows the
   // person by about a pixel all round; where the plate's (or learned model's) refine_band is 0

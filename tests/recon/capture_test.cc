@@ -170,6 +170,35 @@ TEST_F(CaptureTest, SelectsCamerasAndFrames) {
   EXPECT_PRED_FORMAT2(Contains, OpenWith(*base_, o).status().message(), "camera 01 twice");
 }
 
+// The recording's frames stay readable whatever frames are selected (a background is learned
+// over all of them): the range is capture.json's, and a frame outside the selection reads as it
+// does when selected; one the camera does not have is an error naming the camera and frame.
+TEST_F(CaptureTest, ReadsTheRecordingsFramesOutsideTheSelection) {
+  CaptureOptions o;
+  o.first_frame = 1;
+  o.end_frame = 2;
+  auto capture = OpenWith(*base_, o);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  EXPECT_EQ(capture->frame_indices(), (std::vector<int>{1}));
+  EXPECT_EQ(capture->recording_first(), 0);
+  EXPECT_EQ(capture->recording_end(), kFrames);
+  for (int frame : {0, 2}) {
+    auto image = capture->RecordingImage(2, frame);
+    ASSERT_TRUE(image.ok()) << image.status().ToString();
+    EXPECT_EQ(MaxDiff(*image, cv::imread((*base_ / "images/02" / (Frame(frame) + ".jpg")).string(),
+                                         cv::IMREAD_COLOR)),
+              0)
+        << "frame " << frame;
+  }
+  EXPECT_EQ(MaxDiff(*capture->RecordingImage(0, 1), *capture->Image(0, 0)), 0);
+  auto missing = capture->RecordingImage(2, kFrames + 4);
+  ASSERT_FALSE(missing.ok());
+  EXPECT_EQ(missing.status().code(), StatusCode::kOutOfRange);
+  EXPECT_PRED_FORMAT2(Contains, missing.status().message(), "camera 02");
+  EXPECT_PRED_FORMAT2(Contains, missing.status().message(), "frame " + std::to_string(kFrames + 4));
+  EXPECT_FALSE(capture->RecordingImage(7, 0).ok());
+}
+
 TEST_F(CaptureTest, AppliesPerCameraOffsets) {
   const fs::path dir = Copy("offsets");
   // Camera 01's file n + 1 shows capture frame n, so it has capture frames 0 and 1 only.

@@ -460,7 +460,7 @@ TEST(FitStageTest, PoorMaskAgreementIsWarnedOfWithWhereTheMasksCameFrom) {
   auto bare = Capture::Open(so.out_dir);
   ASSERT_TRUE(bare.ok()) << bare.status().ToString();
   const std::string learned = PoorMaskAgreementWarning(*bare, MaskSource::kAuto, poor);
-  EXPECT_NE(learned.find("background learned"), std::string::npos) << learned;
+  EXPECT_NE(learned.find("a learned background"), std::string::npos) << learned;
 }
 
 }  // namespace

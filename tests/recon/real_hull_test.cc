@@ -25,8 +25,8 @@ TEST(RealHull, OnePersonOfHumanSizeInTheDemo) {
   MOCAP_REQUIRE_SHARED_FILE(video, std::string(kPose2SimDemo) + "/videos/cam01.mp4");
   auto dir = MakeDemoCapture(calib, video.parent_path(), "real_hull_capture");
   ASSERT_TRUE(dir.ok()) << dir.status().ToString();
-  // Every 10th of the 100 frames: the background is learned from these 10, which the walk
-  // spreads over the room, and 10 hulls at 1 cm keep the test within ~30 s.
+  // Every 10th of the 100 frames (the background is learned over all 100, 60 of them sampled):
+  // 10 hulls at 1 cm keep the test short.
   CaptureOptions co;
   co.frame_step = 10;
   auto capture = Capture::Open(*dir, co);

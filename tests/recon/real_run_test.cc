@@ -32,14 +32,14 @@ json ReadJson(const fs::path& path) {
   return json::parse(in);
 }
 
-// Every 4th frame of the 100: the subject walks along the walkway (the background is learned from
-// the frames read; from the first 60 alone, where the subject mostly stands, it takes in part of
-// the person). The learned masks agree with no pose as well as synthetic ones do (the fitted
-// frames score about 0.75), so the frames are judged lost against the fit's own agreement, and
-// all but a few stay valid; the motion is a person's: the pelvis at standing height, moving
-// along the walkway. (The walkway is a platform above the calibration's floor plane, so the feet
-// are not checked against z = 0.)
-TEST(RealRun, TheDemoWalkIsTrackedThroughout) {
+// Every other frame of the first 60: the subject stands through most of them and walks off at
+// the end. The background is learned over the whole recording (the demo's 100 frames), not only
+// the frames read, which would take in the standing subject. The learned masks agree with no pose
+// as well as synthetic ones do (the fitted frames score about 0.7), so frames are judged lost
+// against the fit's own agreement, and all but a few stay valid; the motion is a person's: the
+// pelvis at standing height, moving along the walkway. (The walkway is a platform above the
+// calibration's floor plane, so the feet are not checked against z = 0.)
+TEST(RealRun, TheDemoIsTrackedThroughout) {
   MOCAP_REQUIRE_SHARED_FILE(calib, std::string(kPose2SimDemo) + "/calibration/Calib.qca.txt");
   MOCAP_REQUIRE_SHARED_FILE(video, std::string(kPose2SimDemo) + "/videos/cam01.mp4");
   auto dir = MakeDemoCapture(calib, video.parent_path(), "real_run_capture");
@@ -49,13 +49,14 @@ TEST(RealRun, TheDemoWalkIsTrackedThroughout) {
   o.capture_dir = *dir;
   o.out_dir = testing::ScratchDir("real_run_out");
   fs::remove_all(o.out_dir);
-  o.capture.frame_step = 4;
+  o.capture.end_frame = 60;
+  o.capture.frame_step = 2;
   o.fit.fit_frames = 5;         // fewer than the default 10, to keep the test near a minute
-  o.fit.candidate_frames = 13;  // half of the 25 frames read
+  o.fit.candidate_frames = 15;  // half of the 30 frames read
   o.fit.write_overlays = false;
   auto report = RunPipeline(o);
   ASSERT_TRUE(report.ok()) << report.status().ToString();
-  ASSERT_EQ(report->frames, 25);
+  ASSERT_EQ(report->frames, 30);
   for (const char* f : {"body.glb", "body.obj", "fit.json", "joints.json", "motion.bvh",
                         "motion.glb", "report.json"}) {
     EXPECT_TRUE(fs::is_regular_file(o.out_dir / f)) << f;
@@ -87,13 +88,16 @@ TEST(RealRun, TheDemoWalkIsTrackedThroughout) {
     if (iou >= o.track.lost_iou) ++above_lost_iou;
   }
   std::printf("frames at or above lost_iou %.2f: %d\n", o.track.lost_iou, above_lost_iou);
-  // Measured: 24 of 25 valid (frame 28, IoU 0.62, lost); lost_iou 0.7 alone would keep 19.
-  EXPECT_GE(report->valid_frames, 23);
+  // Measured: 30 of 30 valid, 17 of them at or above lost_iou 0.7. With the background learned
+  // from these 30 frames only (SilhouetteStageOptions::learn_from_selection), the fit's median
+  // was 0.625 and 24 of 30 frames were valid.
+  EXPECT_GE(report->valid_frames, 28);
+  EXPECT_GE(median, 0.65);  // measured 0.685
   // The run says that its masks agree poorly with the body, and why such masks may.
   bool warned = false;
   for (const std::string& w : report->warnings) {
     if (w.find("median IoU") != std::string::npos &&
-        w.find("background learned") != std::string::npos) {
+        w.find("a learned background") != std::string::npos) {
       warned = true;
     }
   }
@@ -111,11 +115,11 @@ TEST(RealRun, TheDemoWalkIsTrackedThroughout) {
   ASSERT_LT(left, static_cast<int>(names.size()));
   ASSERT_LT(right, static_cast<int>(names.size()));
   const json& frames = joints.at("frames");
-  ASSERT_EQ(frames.size(), 25u);
+  ASSERT_EQ(frames.size(), 30u);
   std::vector<double> first, last;
   for (const json& f : frames) {
     const int k = f.at("index").get<int>();
-    EXPECT_EQ(k % 4, 0) << "frame " << k;
+    EXPECT_EQ(k % 2, 0) << "frame " << k;
     if (!f.at("valid").get<bool>()) continue;
     const std::vector<std::vector<double>> p = f.at("joints");
     for (const std::vector<double>& j : p) {
@@ -136,8 +140,8 @@ TEST(RealRun, TheDemoWalkIsTrackedThroughout) {
   // motion.bvh re-reads with a frame per tracked frame, at the rate of the frames read.
   auto bvh = ReadBvh(o.out_dir / "motion.bvh");
   ASSERT_TRUE(bvh.ok()) << bvh.status().ToString();
-  EXPECT_EQ(bvh->num_frames(), 25);
-  EXPECT_NEAR(bvh->frame_time, 4.0 / run.at("fps").get<double>(), 1e-9);
+  EXPECT_EQ(bvh->num_frames(), 30);
+  EXPECT_NEAR(bvh->frame_time, 2.0 / run.at("fps").get<double>(), 1e-9);
 }
 
 }  // namespace

@@ -82,6 +82,49 @@ TEST(SilhouetteStageTest, RealisticJpegCaptureMeetsTheIouRequirement) {
   EXPECT_GT(refined.mean, raw.mean + 0.01);
 }
 
+// The first 4 frames of a 48-frame capture without plates, the subject walking: over 4 frames
+// (0.13 s) the subject hardly moves, and a background learned from them alone takes it in; the
+// background is learned over the whole recording instead, where the places the subject passes
+// are empty in most frames, so that the masks of the 4 frames read hold the subject.
+TEST(SilhouetteStageTest, TheBackgroundIsLearnedOverTheWholeRecording) {
+  SynthOptions o;
+  o.out_dir = ScratchDir("silhouette_stage_test") / "walk";
+  fs::remove_all(o.out_dir);
+  o.num_frames = 48;
+  o.rig.width = o.rig.height = 320;
+  o.rig.focal_length_px = 430.0 * 320 / 1024;
+  o.write_truth_meshes = false;
+  auto summary = WriteSyntheticCapture(o);
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  fs::remove_all(o.out_dir / "background");
+  CaptureOptions co;
+  co.end_frame = 4;
+  auto capture = Capture::Open(o.out_dir, co);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  ASSERT_EQ(capture->recording_end(), 48);
+  auto mean_iou = [&](const SilhouetteStageOptions& so, const std::string& label) {
+    auto report = WriteSilhouettes(*capture, so, o.out_dir / ("out_" + label));
+    EXPECT_TRUE(report.ok()) << report.status().ToString();
+    if (!report.ok()) return -1.0;
+    double sum = 0;
+    for (const SilhouetteCameraReport& c : report->cameras) {
+      EXPECT_EQ(c.method, "learned");
+      sum += c.mean_truth_iou;
+    }
+    const double mean = sum / report->cameras.size();
+    std::printf("%s: mean IoU %.3f over frames 0-3\n", label.c_str(), mean);
+    return mean;
+  };
+  SilhouetteStageOptions so;
+  const double recording = mean_iou(so, "recording");
+  so.learn_from_selection = true;
+  const double selection = mean_iou(so, "selection");
+  // Measured 0.881 and 0.299. Over 1.6 s of walking some of the places the subject takes in the
+  // first frames are taken again in others, which the recording's background keeps a little of.
+  EXPECT_GE(recording, 0.85);
+  EXPECT_LT(selection, 0.5);
+}
+
 using testing::kPose2SimDemo;
 using testing::MakeDemoCapture;
 

@@ -31,8 +31,11 @@ void AddSilhouettesCommand(CLI::App& app, Context& context) {
   cmd->add_flag("--no-repair", *no_repair,
                 "leave learned masks as they are (default: pixels the other views agree on and "
                 "the person's colours explain are given back)");
-  cmd->add_option("--learn-frames", opts->learn_frames, "frames to learn a background from")
+  cmd->add_option("--learn-frames", opts->learn_frames,
+                  "frames to learn a background from, sampled over the whole recording")
       ->capture_default_str();
+  cmd->add_flag("--learn-from-selection", opts->learn_from_selection,
+                "sample the frames to learn from among those --frames selects only");
   // The cleaning flags apply to both paths; each shows the learned model's default. Sizes of the
   // learned model's cleaning are for a 1920 px view and scale with each view's size.
   auto given = std::make_shared<std::vector<std::function<void(SilhouetteOptions*)>>>();
