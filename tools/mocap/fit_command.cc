@@ -53,6 +53,9 @@ void AddFitCommand(CLI::App& app, Context& context) {
                 "after the shape fit, search each fit frame's limbs again on the personalised "
                 "body and fit the shape again where a limb moved far (slower)");
   cmd->add_flag("--no-overlays", *no_overlays, "do not write overlays/");
+  cmd->add_flag("--learn-from-selection", opts->silhouettes.learn_from_selection,
+                "learn a background (cameras without plates) from the selected frames only, not "
+                "from the whole recording");
   cmd->callback([flags, opts, out, masks_from, no_overlays, no_shape, no_field, candidates,
                  &context] {
     auto co = ToCaptureOptions(*flags);

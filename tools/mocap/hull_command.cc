@@ -52,6 +52,9 @@ void AddHullCommand(CLI::App& app, Context& context) {
   cmd->add_option("--edge", opts->hull.surface.target_edge_length,
                   "remeshed surface edge length (m); 0: the carved surface as it is")
       ->capture_default_str();
+  cmd->add_flag("--learn-from-selection", opts->silhouettes.learn_from_selection,
+                "learn a background (cameras without plates) from the selected frames only, not "
+                "from the whole recording");
   cmd->callback([flags, opts, out, masks_from, volume, mask_close, mask_holes, &context] {
     auto co = ToCaptureOptions(*flags);
     if (!co.ok()) {

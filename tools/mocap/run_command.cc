@@ -127,6 +127,9 @@ void AddRunCommand(CLI::App& app, Context& context) {
   cmd->add_flag("--image-motion", opts->track.image_motion,
                 "add the image-motion (optical-flow) term to tracking");
   cmd->add_flag("--hulls", opts->write_hulls, "also write hulls/NNNNNN.ply");
+  cmd->add_flag("--learn-from-selection", opts->fit.silhouettes.learn_from_selection,
+                "learn a background (cameras without plates) from the selected frames only, not "
+                "from the whole recording");
   cmd->add_flag("--resume", opts->resume,
                 "reuse the fit (body.glb, fit.json) of an earlier run into the same folder");
   cmd->callback([flags, opts, out, masks_from, no_contacts, no_limb_search, track_limb_search,
@@ -146,6 +149,7 @@ void AddRunCommand(CLI::App& app, Context& context) {
     o.fit.hull.tolerance = o.track.hull.tolerance;
     const MaskSource source = ToMaskSource(*masks_from);
     o.fit.masks_from = o.track.masks_from = source;
+    o.track.silhouettes.learn_from_selection = o.fit.silhouettes.learn_from_selection;
     o.track.floor_contacts = !*no_contacts;
     if (*no_limb_search) o.fit.init.search_limbs = false;
     if (*no_track_limb_search) o.track.limb_search = false;
