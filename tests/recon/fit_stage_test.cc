@@ -335,17 +335,24 @@ TriMesh Box(double x, double y, double width, double depth, double height) {
   return m;
 }
 
+// A small synthetic capture's options: `frames` frames of `size` px views (the default field of
+// view) into the scratch folder `name`, emptied first, without truth meshes.
+SynthOptions SmallCapture(const std::string& name, int frames, int size) {
+  SynthOptions so;
+  so.out_dir = ScratchDir(name);
+  fs::remove_all(so.out_dir);
+  so.num_frames = frames;
+  so.rig.width = so.rig.height = size;
+  so.rig.focal_length_px = 430.0 * size / 1024;
+  so.write_truth_meshes = false;
+  return so;
+}
+
 // A frame whose silhouettes are not a person's (a box of a person's volume) has a hull the fit
 // accepts, but no pose agrees with it: the frame is set aside and a spare frame fitted instead,
 // so the shape is not bent to it.
 TEST(FitStageTest, AFrameNoPoseExplainsIsSetAsideForASpare) {
-  SynthOptions so;
-  so.out_dir = ScratchDir("fit_stage_test_set_aside");
-  fs::remove_all(so.out_dir);
-  so.num_frames = 12;
-  so.rig.width = so.rig.height = 512;
-  so.rig.focal_length_px = 430.0 / 2;
-  so.write_truth_meshes = false;
+  SynthOptions so = SmallCapture("fit_stage_test_set_aside", 12, 512);
   auto synth = WriteSyntheticCapture(so);
   ASSERT_TRUE(synth.ok()) << synth.status().ToString();
   // Frame 6: a box 0.4 x 0.3 m and 1.5 m tall where the subject stands, in every view.
@@ -391,13 +398,7 @@ TEST(FitStageTest, AFrameNoPoseExplainsIsSetAsideForASpare) {
 
 TEST(FitStageTest, CaptureWithoutAPersonIsAClearError) {
   // Masks all empty: no hull of a person's volume in any frame.
-  SynthOptions so;
-  so.out_dir = ScratchDir("fit_stage_test_empty");
-  fs::remove_all(so.out_dir);
-  so.num_frames = 3;
-  so.rig.width = so.rig.height = 256;
-  so.rig.focal_length_px = 430.0 / 4;
-  so.write_truth_meshes = false;
+  SynthOptions so = SmallCapture("fit_stage_test_empty", 3, 256);
   auto synth = WriteSyntheticCapture(so);
   ASSERT_TRUE(synth.ok()) << synth.status().ToString();
   for (const auto& entry : fs::recursive_directory_iterator(so.out_dir / "masks")) {
@@ -424,13 +425,7 @@ TEST(FitStageTest, CaptureWithoutAPersonIsAClearError) {
 // The warning of masks that agree poorly with the fitted body: only below kPoorFitIou (median of
 // the fitted frames), naming where the masks came from.
 TEST(FitStageTest, PoorMaskAgreementIsWarnedOfWithWhereTheMasksCameFrom) {
-  SynthOptions so;
-  so.out_dir = ScratchDir("fit_stage_test_agreement");
-  fs::remove_all(so.out_dir);
-  so.num_frames = 1;
-  so.rig.width = so.rig.height = 256;
-  so.rig.focal_length_px = 430.0 / 4;
-  so.write_truth_meshes = false;
+  SynthOptions so = SmallCapture("fit_stage_test_agreement", 1, 256);
   auto synth = WriteSyntheticCapture(so);
   ASSERT_TRUE(synth.ok()) << synth.status().ToString();
   auto fit_of = [](std::vector<double> ious) {
