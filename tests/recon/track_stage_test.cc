@@ -568,14 +568,10 @@ TEST(TrackStageTest, LostFramesAreJudgedAgainstTheFitsOwnAgreement) {
   ASSERT_TRUE(capture.ok()) << capture.status().ToString();
   auto fit = FitFourFrames(*capture, dir);
   ASSERT_TRUE(fit.ok()) << fit.status().ToString();
-  std::vector<double> ious;
   std::vector<std::pair<int, Eigen::VectorXd>> initial;
-  for (const FitFrameReport& f : fit->frames) {
-    ious.push_back(f.score.mean_iou);
-    initial.emplace_back(f.frame, f.q);
-  }
-  std::sort(ious.begin(), ious.end());
-  const double median = 0.5 * (ious[ious.size() / 2] + ious[(ious.size() - 1) / 2]);
+  for (const FitFrameReport& f : fit->frames) initial.emplace_back(f.frame, f.q);
+  const double median = MedianFitIou(*fit);
+  ASSERT_GT(median, 0);
   TrackStageOptions to;
   to.rekey_iou = 1.0;
   to.lost_iou = 0.995;
