@@ -125,6 +125,43 @@ TEST(SilhouetteStageTest, TheBackgroundIsLearnedOverTheWholeRecording) {
   EXPECT_LT(selection, 0.5);
 }
 
+// A frame outside the selection that does not decode (cut short) is left out of the learning;
+// the selected frames are masked as usual. A selected frame that does not decode stays an error
+// (Capture::Open reports it first).
+TEST(SilhouetteStageTest, AnUnreadableFrameOutsideTheSelectionIsNotLearnedFrom) {
+  SynthOptions o;
+  o.out_dir = ScratchDir("silhouette_stage_test") / "cut";
+  fs::remove_all(o.out_dir);
+  o.num_frames = 6;
+  o.rig.num_cameras = 4;
+  o.rig.width = o.rig.height = 160;
+  o.rig.focal_length_px = 430.0 * 160 / 1024;
+  o.write_truth_meshes = false;
+  auto summary = WriteSyntheticCapture(o);
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  fs::remove_all(o.out_dir / "background");
+  const fs::path cut = o.out_dir / "images" / "01" / "000004.jpg";
+  fs::resize_file(cut, fs::file_size(cut) / 2);
+  CaptureOptions co;
+  co.end_frame = 2;
+  auto capture = Capture::Open(o.out_dir, co);
+  ASSERT_TRUE(capture.ok()) << capture.status().ToString();
+  std::vector<std::string> messages;
+  Progress progress;
+  progress.report = [&](const std::string& stage, double, const std::string& message) {
+    if (stage == "background") messages.push_back(message);
+  };
+  auto report = WriteSilhouettes(*capture, {}, o.out_dir / "out", progress);
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  ASSERT_EQ(report->cameras.size(), 4u);
+  EXPECT_EQ(report->cameras[1].frames, 2);
+  ASSERT_EQ(messages.size(), 4u);
+  EXPECT_NE(messages[0].find("learned from 6 frames of the recording's 6"), std::string::npos)
+      << messages[0];
+  EXPECT_NE(messages[1].find("learned from 5 frames of the recording's 6"), std::string::npos)
+      << messages[1];
+}
+
 using testing::kPose2SimDemo;
 using testing::MakeDemoCapture;
 
