@@ -82,28 +82,37 @@ TEST(SilhouetteStageTest, RealisticJpegCaptureMeetsTheIouRequirement) {
   EXPECT_GT(refined.mean, raw.mean + 0.01);
 }
 
+// Writes a small capture without background plates (so that its background is learned) into
+// silhouette_stage_test/`name`: `frames` frames from `cameras` cameras of `size` px (the default
+// field of view), no truth meshes.
+fs::path WritePlatelessCapture(const std::string& name, int frames, int cameras, int size) {
+  SynthOptions o;
+  o.out_dir = ScratchDir("silhouette_stage_test") / name;
+  fs::remove_all(o.out_dir);
+  o.num_frames = frames;
+  o.rig.num_cameras = cameras;
+  o.rig.width = o.rig.height = size;
+  o.rig.focal_length_px = 430.0 * size / 1024;
+  o.write_truth_meshes = false;
+  auto summary = WriteSyntheticCapture(o);
+  EXPECT_TRUE(summary.ok()) << summary.status().ToString();
+  fs::remove_all(o.out_dir / "background");
+  return o.out_dir;
+}
+
 // The first 4 frames of a 48-frame capture without plates, the subject walking: over 4 frames
 // (0.13 s) the subject hardly moves, and a background learned from them alone takes it in; the
 // background is learned over the whole recording instead, where the places the subject passes
 // are empty in most frames, so that the masks of the 4 frames read hold the subject.
 TEST(SilhouetteStageTest, TheBackgroundIsLearnedOverTheWholeRecording) {
-  SynthOptions o;
-  o.out_dir = ScratchDir("silhouette_stage_test") / "walk";
-  fs::remove_all(o.out_dir);
-  o.num_frames = 48;
-  o.rig.width = o.rig.height = 320;
-  o.rig.focal_length_px = 430.0 * 320 / 1024;
-  o.write_truth_meshes = false;
-  auto summary = WriteSyntheticCapture(o);
-  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
-  fs::remove_all(o.out_dir / "background");
+  const fs::path dir = WritePlatelessCapture("walk", 48, 8, 320);
   CaptureOptions co;
   co.end_frame = 4;
-  auto capture = Capture::Open(o.out_dir, co);
+  auto capture = Capture::Open(dir, co);
   ASSERT_TRUE(capture.ok()) << capture.status().ToString();
   ASSERT_EQ(capture->recording_end(), 48);
   auto mean_iou = [&](const SilhouetteStageOptions& so, const std::string& label) {
-    auto report = WriteSilhouettes(*capture, so, o.out_dir / ("out_" + label));
+    auto report = WriteSilhouettes(*capture, so, dir / ("out_" + label));
     EXPECT_TRUE(report.ok()) << report.status().ToString();
     if (!report.ok()) return -1.0;
     double sum = 0;
@@ -129,29 +138,19 @@ TEST(SilhouetteStageTest, TheBackgroundIsLearnedOverTheWholeRecording) {
 // the selected frames are masked as usual. A selected frame that does not decode stays an error
 // (Capture::Open reports it first).
 TEST(SilhouetteStageTest, AnUnreadableFrameOutsideTheSelectionIsNotLearnedFrom) {
-  SynthOptions o;
-  o.out_dir = ScratchDir("silhouette_stage_test") / "cut";
-  fs::remove_all(o.out_dir);
-  o.num_frames = 6;
-  o.rig.num_cameras = 4;
-  o.rig.width = o.rig.height = 160;
-  o.rig.focal_length_px = 430.0 * 160 / 1024;
-  o.write_truth_meshes = false;
-  auto summary = WriteSyntheticCapture(o);
-  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
-  fs::remove_all(o.out_dir / "background");
-  const fs::path cut = o.out_dir / "images" / "01" / "000004.jpg";
+  const fs::path dir = WritePlatelessCapture("cut", 6, 4, 160);
+  const fs::path cut = dir / "images" / "01" / "000004.jpg";
   fs::resize_file(cut, fs::file_size(cut) / 2);
   CaptureOptions co;
   co.end_frame = 2;
-  auto capture = Capture::Open(o.out_dir, co);
+  auto capture = Capture::Open(dir, co);
   ASSERT_TRUE(capture.ok()) << capture.status().ToString();
   std::vector<std::string> messages;
   Progress progress;
   progress.report = [&](const std::string& stage, double, const std::string& message) {
     if (stage == "background") messages.push_back(message);
   };
-  auto report = WriteSilhouettes(*capture, {}, o.out_dir / "out", progress);
+  auto report = WriteSilhouettes(*capture, {}, dir / "out", progress);
   ASSERT_TRUE(report.ok()) << report.status().ToString();
   ASSERT_EQ(report->cameras.size(), 4u);
   EXPECT_EQ(report->cameras[1].frames, 2);
